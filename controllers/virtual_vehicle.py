@@ -1,0 +1,71 @@
+"""The virtual vehicle: the planner's smooth, time-parameterised reference trajectory."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from ._params import param, parse_rows, validate
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    waypoints: str = param("2.0 4.5; 4.5 0.5", "m",
+                           "via points 'x y; x y; ...' of the path, first = start, last = goal")
+    T_travel: float = param(30.0, "s", "time from start to goal; the vehicle rests afterwards",
+                            lo=0.0, lo_open=True)
+
+
+class VirtualVehicle:
+    """Path: a cubic spline through the via points over the chord-length parameter;
+    timing: the quintic rest-to-rest law s = 10 tau^3 - 15 tau^4 + 6 tau^5, so speed and
+    acceleration are zero at start and goal and the heading is defined everywhere."""
+
+    INPUTS = ()
+    OUTPUTS = (
+        ("x_ref", "m", "desired x position x*", ()),
+        ("y_ref", "m", "desired y position y*", ()),
+        ("phi_ref", "rad", "desired orientation phi*, wrapped to [-pi, pi)", ()),
+        ("vx_ref", "m/s", "desired velocity, x component", ()),
+        ("vy_ref", "m/s", "desired velocity, y component", ()),
+    )
+    Params = VehicleParams
+
+    def __init__(self, params: VehicleParams | None = None) -> None:
+        self.params = params if params is not None else VehicleParams()
+        validate(self.params)
+        pts = np.array(parse_rows(self.params.waypoints, 2, "VehicleParams.waypoints"))
+        if len(pts) < 2:
+            raise ValueError("VehicleParams.waypoints: needs at least two via points")
+        chord = np.hypot(*np.diff(pts, axis=0).T)
+        if np.any(chord <= 0.0):
+            raise ValueError("VehicleParams.waypoints: two consecutive via points coincide")
+        u = np.concatenate(([0.0], np.cumsum(chord))) / chord.sum()
+        bc = "natural" if len(pts) > 2 else "not-a-knot"
+        self._spline = CubicSpline(u, pts, bc_type=bc)
+        self._dspline = self._spline.derivative()
+        self.reset()
+
+    def reset(self) -> None:
+        pass
+
+    def outputs(self, t: float, u: Sequence[float] = ()) -> tuple[float, ...]:
+        tau = min(max(t / self.params.T_travel, 0.0), 1.0)
+        s = tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
+        s_dot = 30.0 * tau * tau * (1.0 - tau) ** 2 / self.params.T_travel
+        x, y = self._spline(s)
+        dx, dy = self._dspline(s)
+        return (float(x), float(y), math.atan2(dy, dx), float(dx * s_dot), float(dy * s_dot))
+
+    def step(self, t: float, dt: float, u: Sequence[float] = ()) -> None:
+        pass
+
+    def get_state(self) -> dict:
+        return {}
+
+    def set_state(self, state: dict) -> None:
+        pass

@@ -1,0 +1,1 @@
+../controllers/_params.py

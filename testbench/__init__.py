@@ -1,0 +1,1 @@
+"""Testbench: scenarios, the direct oracle, the FMI master, metrics, reports, stability."""

@@ -1,0 +1,46 @@
+"""Tracking error and clearance of a run.
+
+error(t_k) = distance between the desired (x*, y*) and the true robot position (x, y)
+at the same communication point, over every t_k from 0 to t_end inclusive.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .recording import Recording
+from .scenario import Obstacle
+
+
+@dataclass(frozen=True)
+class Metrics:
+    mse_cm2: float
+    rmse_cm: float
+    max_error_cm: float
+    min_clearance_m: float
+    collision: bool
+
+
+def tracking_error_m(rec: Recording) -> np.ndarray:
+    return np.hypot(rec["vv.x_ref"] - rec["plant.x"], rec["vv.y_ref"] - rec["plant.y"])
+
+
+def clearance_m(rec: Recording, obstacles: Sequence[Obstacle], body_radius: float) -> np.ndarray:
+    """Gap between the robot's circular body (radius b) and the nearest obstacle, per t_k."""
+    if not obstacles:
+        return np.full(len(rec.t), np.inf)
+    x, y = rec["plant.x"], rec["plant.y"]
+    gaps = [np.hypot(x - cx, y - cy) - o.r - body_radius
+            for o in obstacles for cx, cy in [o.centre(rec.t)]]
+    return np.min(gaps, axis=0)
+
+
+def compute_metrics(rec: Recording, obstacles: Sequence[Obstacle], body_radius: float) -> Metrics:
+    e_cm = 100.0 * tracking_error_m(rec)
+    mse = float(np.mean(e_cm ** 2))
+    clearance = float(np.min(clearance_m(rec, obstacles, body_radius)))
+    return Metrics(mse_cm2=mse, rmse_cm=float(np.sqrt(mse)), max_error_cm=float(np.max(e_cm)),
+                   min_clearance_m=clearance, collision=clearance < 0.0)

@@ -1,0 +1,27 @@
+"""Time series of a run: every output of every component at every communication point."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclass
+class Recording:
+    t: np.ndarray
+    names: list[str]
+    data: np.ndarray  # shape (len(t), len(names))
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.data[:, self.names.index(name)]
+
+    def truncated(self, rows: int) -> Recording:
+        """The first `rows` communication points (what survives a run stopped early)."""
+        return Recording(self.t[:rows], self.names, self.data[:rows])
+
+    def write_csv(self, path: Path) -> None:
+        header = ",".join(["time"] + self.names)
+        np.savetxt(path, np.column_stack([self.t, self.data]), delimiter=",", header=header,
+                   comments="", fmt="%.17g")

@@ -1,0 +1,190 @@
+"""The closed loop of DESIGN.md section 1 as data: components, parameters, connections.
+
+One description serves the direct simulator, the .ssd writer and every FMI engine, so
+the engines can only differ in how they execute it, never in what they execute.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+from controllers import Combiner, FuzzyTtc, Oac, OutputFilter, PiTtc, VirtualVehicle
+from plant import DiffDrive, ObstacleSensor, Saturation
+
+from .scenario import CONTROLLERS, Scenario
+
+# Component name -> block class; "ttc" is the PI or the fuzzy controller.
+TTC_CLASSES = {"pi": PiTtc, "flc": FuzzyTtc}
+BLOCKS = {
+    "vv": VirtualVehicle, "sensor": ObstacleSensor, "oac": Oac, "cc": Combiner,
+    "filter": OutputFilter, "sat": Saturation, "plant": DiffDrive,
+}
+# FMU model name of each block class (one FMU per block, DESIGN.md section 1).
+MODEL_NAMES = {
+    VirtualVehicle: "VirtualVehicle", PiTtc: "PiTtc", FuzzyTtc: "FuzzyTtc",
+    ObstacleSensor: "ObstacleSensor", Oac: "Oac", Combiner: "Combiner",
+    OutputFilter: "OutputFilter", Saturation: "Saturation", DiffDrive: "DiffDrive",
+}
+
+_COMMON = [
+    ("plant", "x_meas", "ttc", "x"), ("plant", "y_meas", "ttc", "y"),
+    ("plant", "phi_meas", "ttc", "phi"),
+    ("vv", "x_ref", "ttc", "x_ref"), ("vv", "y_ref", "ttc", "y_ref"),
+    ("vv", "phi_ref", "ttc", "phi_ref"),
+    ("plant", "x", "sensor", "x"), ("plant", "y", "sensor", "y"), ("plant", "phi", "sensor", "phi"),
+    ("sensor", "d_obs", "oac", "d_obs"), ("sensor", "bearing", "oac", "bearing"),
+    ("ttc", "wLt", "cc", "wLt"), ("ttc", "wDt", "cc", "wDt"), ("oac", "dw", "cc", "dw"),
+    ("sensor", "d_obs", "cc", "d_obs"),
+    ("cc", "wL", "filter", "wL"), ("cc", "wD", "filter", "wD"),
+    ("filter", "wL_f", "sat", "wL"), ("filter", "wD_f", "sat", "wD"),
+    ("sat", "wL_s", "plant", "wL"), ("sat", "wD_s", "plant", "wD"),
+]
+CONNECTIONS = {
+    "pi": _COMMON + [("vv", "vx_ref", "ttc", "vx_ref"), ("vv", "vy_ref", "ttc", "vy_ref")],
+    "flc": list(_COMMON),
+}
+
+
+class SettingError(ValueError):
+    """A --set (or scenario [set]) entry that names no parameter or has a bad value."""
+
+
+@dataclass(frozen=True)
+class Component:
+    name: str
+    block_class: type
+    params: Any  # the block's frozen Params dataclass
+
+    @property
+    def model_name(self) -> str:
+        return MODEL_NAMES[self.block_class]
+
+    def make_block(self) -> Any:
+        return self.block_class(self.params)
+
+
+@dataclass(frozen=True)
+class System:
+    scenario: Scenario
+    controller: str
+    seed: int
+    components: tuple[Component, ...]
+    connections: tuple[tuple[str, str, str, str], ...]
+
+    def component(self, name: str) -> Component:
+        return next(c for c in self.components if c.name == name)
+
+
+def parse_settings(items: list[str]) -> dict[str, str]:
+    """['cc.K2_max=0', ...] -> {'cc.K2_max': '0'}; the value is converted per parameter."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or "." not in key:
+            raise SettingError(f"--set {item!r}: expected BLOCK.PARAM=VALUE")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def _convert(key: str, f: dataclasses.Field, value: Any) -> Any:
+    kind = type(f.default)
+    try:
+        if kind is float:
+            if isinstance(value, bool):
+                raise ValueError
+            return float(value)
+        if kind is int:
+            if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
+                raise ValueError
+            return int(value)
+        return str(value)
+    except (TypeError, ValueError):
+        raise SettingError(f"--set {key}={value}: not a valid {kind.__name__}") from None
+
+
+def _targets(key: str, controller: str) -> str | None:
+    """Which component a 'block.param' key addresses in a run with this controller."""
+    block = key.split(".", 1)[0]
+    if block in ("ttc", controller):
+        return "ttc"
+    if block in CONTROLLERS:
+        return None  # addresses the other controller's runs
+    if block in BLOCKS:
+        return block
+    names = ", ".join(["ttc", *CONTROLLERS, *BLOCKS])
+    raise SettingError(f"--set {key}: unknown block '{block}' (blocks: {names})")
+
+
+def check_settings(settings: dict[str, Any], controllers: list[str]) -> None:
+    """Every key must name a parameter of at least one selected run's block."""
+    for key in settings:
+        name = key.split(".", 1)[1]
+        hits = []
+        for ctrl in controllers:
+            comp = _targets(key, ctrl)
+            if comp is None:
+                continue
+            cls = TTC_CLASSES[ctrl] if comp == "ttc" else BLOCKS[comp]
+            hits.append(name in {f.name for f in dataclasses.fields(cls.Params)})
+        if not any(hits):
+            raise SettingError(f"--set {key}: no parameter '{name}' in the selected runs' "
+                               f"'{key.split('.', 1)[0]}' block")
+
+
+def build_system(scenario: Scenario, controller: str, seed: int | None = None,
+                 settings: dict[str, Any] | None = None) -> System:
+    """Components with the scenario's values, then the scenario's [set], then `settings`."""
+    if controller not in TTC_CLASSES:
+        raise SettingError(f"unknown controller {controller!r} (pi or flc)")
+    seed = scenario.seed if seed is None else seed
+    x0, y0, phi0 = scenario.start
+    values: dict[str, dict[str, Any]] = {
+        "vv": {"waypoints": "; ".join(f"{x!r} {y!r}" for x, y in scenario.waypoints),
+               "T_travel": scenario.T_travel},
+        "ttc": {"T_s": scenario.ts} if controller == "pi" else {},
+        "sensor": {"obstacles": "; ".join(f"{o.x!r} {o.y!r} {o.r!r} {o.vx!r} {o.vy!r}"
+                                          for o in scenario.obstacles)},
+        "plant": {"x0": x0, "y0": y0, "phi0": phi0, "seed": seed},
+    }
+    merged = {**scenario.settings, **(settings or {})}
+    classes = {"ttc": TTC_CLASSES[controller], **BLOCKS}
+    for key, raw in merged.items():
+        comp = _targets(key, controller)
+        if comp is None:
+            continue
+        name = key.split(".", 1)[1]
+        fields = {f.name: f for f in dataclasses.fields(classes[comp].Params)}
+        if name not in fields:
+            if key.startswith("ttc."):
+                continue  # a parameter of the other TTC (checked by check_settings)
+            raise SettingError(f"--set {key}: no parameter '{name}' in block '{comp}' "
+                               f"(parameters: {', '.join(fields)})")
+        values.setdefault(comp, {})[name] = _convert(key, fields[name], raw)
+    # The sensor's body radius follows the plant's unless set explicitly.
+    plant_b = values["plant"].get("b", DiffDrive.Params().b)
+    values["sensor"].setdefault("b", plant_b)
+    order = ["vv", "ttc", "sensor", "oac", "cc", "filter", "sat", "plant"]
+    components = []
+    for name in order:
+        cls = classes[name]
+        try:
+            params = cls.Params(**values.get(name, {}))
+            cls(params)  # validates the parameters once, here, with a clear message
+        except ValueError as exc:
+            raise SettingError(f"block '{name}': {exc}") from None
+        components.append(Component(name, cls, params))
+    return System(scenario, controller, seed, tuple(components), tuple(CONNECTIONS[controller]))
+
+
+def body_radius(system: System) -> float:
+    return system.component("plant").params.b
+
+
+def wheel_limit(system: System) -> float:
+    return system.component("sat").params.w_max
+
+
+__all__ = ["Component", "System", "SettingError", "build_system", "parse_settings",
+           "check_settings"]
