@@ -1,0 +1,1 @@
+"""FMI export: one generic adapter and the build command."""

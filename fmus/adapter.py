@@ -1,0 +1,263 @@
+"""The one FMI adapter: turns a block class into a pythonfmu co-simulation slave.
+
+A block declares INPUTS, OUTPUTS (with the inputs each output depends on directly) and
+a Params dataclass whose field metadata carries unit, description, range and
+tunability. From that the adapter writes every FMI variable, the unit definitions and
+the exact ModelStructure, and maps fmi2Get/Set/DoStep/FMUstate onto the block.
+
+pythonfmu turns an uncaught Python exception into fmi2Fatal without a word, so no
+exception leaves this class: a failure is logged through the FMI logger naming the
+variable and value, and the next fmi2DoStep returns fmi2Discard (`do_step` -> False).
+
+This file is copied into each FMU (next to a private copy of controllers/ and plant/)
+and therefore imports nothing from this project.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+from typing import Any
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import Fmi2Slave as _PythonFmuSlave
+from pythonfmu.default_experiment import DefaultExperiment
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
+from pythonfmu.variables import Boolean, Integer, Real, String
+
+# SI base-unit exponents of every unit a block may declare ("1" = dimensionless).
+UNITS = {
+    "m": {"m": 1}, "rad": {"rad": 1}, "s": {"s": 1}, "m/s": {"m": 1, "s": -1},
+    "rad/s": {"rad": 1, "s": -1}, "1/s": {"s": -1}, "rad/m": {"rad": 1, "m": -1},
+}
+_TYPES = {float: Real, int: Integer, str: String, bool: Boolean}
+
+
+def make_slave_base(block_class: type, model_name: str, guid: str, description: str,
+                    stop_time: float = 1.0, step_size: float = 0.01) -> type:
+    """A pythonfmu slave class for `block_class` (subclass it in the FMU's entry script)."""
+
+    param_fields = dataclasses.fields(block_class.Params)
+    inputs = tuple(block_class.INPUTS)
+    outputs = tuple(block_class.OUTPUTS)
+
+    class BlockSlave(_PythonFmuSlave):
+        def __init__(self, **kwargs: Any) -> None:
+            super().__init__(**kwargs)
+            self.modelName = model_name
+            self.description = description
+            self.guid = guid
+            self.author = "robot-fmu-stack"
+            self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=stop_time,
+                                                        step_size=step_size)
+            defaults = block_class.Params()
+            self._values = {f.name: getattr(defaults, f.name) for f in param_fields}
+            self._u = [0.0] * len(inputs)
+            self._y: tuple[float, ...] = ()
+            self._dirty = True
+            self._t = 0.0
+            self._initialised = False
+            self._failed: str | None = None
+            self._block = block_class(defaults)
+            self._params_changed = False
+            # value reference -> ("in" | "out" | "par", index or name)
+            self._role: list[tuple[str, Any]] = []
+            for i, (name, _unit, desc) in enumerate(inputs):
+                self._register(Real(name, causality=Fmi2Causality.input,
+                                    variability=Fmi2Variability.continuous, description=desc,
+                                    start=0.0), ("in", i))
+            for i, (name, _unit, desc, _deps) in enumerate(outputs):
+                self._register(Real(name, causality=Fmi2Causality.output,
+                                    variability=Fmi2Variability.continuous,
+                                    initial=Fmi2Initial.calculated, description=desc),
+                               ("out", i))
+            for f in param_fields:
+                var_type = _TYPES[type(f.default)]
+                variability = (Fmi2Variability.tunable if f.metadata.get("tunable")
+                               else Fmi2Variability.fixed)
+                self._register(var_type(f.name, causality=Fmi2Causality.parameter,
+                                        variability=variability, initial=Fmi2Initial.exact,
+                                        description=f.metadata["description"],
+                                        start=getattr(defaults, f.name)), ("par", f.name))
+
+        # -- variables -------------------------------------------------------------
+        def _register(self, var: Any, role: tuple[str, Any]) -> None:
+            self._role.append(role)
+            var.getter = lambda: None  # values go through get_*/set_* below
+            var.setter = lambda v: None
+            self.register_variable(var, nested=False)
+
+        def _outputs(self) -> tuple[float, ...]:
+            if self._params_changed:
+                self._apply_params()
+            if self._dirty:
+                try:
+                    self._y = tuple(self._block.outputs(self._t, self._u))
+                except Exception as exc:  # noqa: BLE001 - must never reach pythonfmu
+                    self._fail(f"outputs at t={self._t!r}: {type(exc).__name__}: {exc}")
+                    self._y = tuple(math.nan for _ in outputs)
+                self._dirty = False
+            return self._y
+
+        def _get(self, vrs: list[int]) -> list[Any]:
+            values = []
+            for vr in vrs:
+                kind, key = self._role[vr]
+                if kind == "out":
+                    values.append(self._outputs()[key])
+                elif kind == "in":
+                    values.append(self._u[key])
+                else:
+                    values.append(self._values[key])
+            return values
+
+        def _set(self, vrs: list[int], values: list[Any]) -> None:
+            for vr, value in zip(vrs, values):
+                kind, key = self._role[vr]
+                if kind == "in":
+                    self._u[key] = value
+                    self._dirty = True
+                elif kind == "par":
+                    var = self.vars[vr]
+                    if self._initialised and var.variability != Fmi2Variability.tunable:
+                        self._fail(f"parameter {key} is fixed and cannot be set to {value!r} "
+                                   "after initialisation")
+                        continue
+                    self._values[key] = value
+                    self._params_changed = True
+                    self._dirty = True
+                else:
+                    self._fail(f"output {var_name(self, vr)} cannot be set")
+
+        get_real = get_integer = get_boolean = get_string = _get
+        set_real = set_integer = set_boolean = set_string = _set
+
+        # -- life cycle ------------------------------------------------------------
+        def _fail(self, message: str) -> None:
+            if self._failed is None:
+                self._failed = message
+            self.log(f"{self.instance_name}: {message}", Fmi2Status.error)
+
+        def _apply_params(self) -> None:
+            self._params_changed = False
+            try:
+                params = block_class.Params(**self._values)
+                if self._initialised:
+                    fresh = block_class(params)  # validates
+                    fresh.set_state(self._block.get_state())
+                    self._block = fresh
+                else:
+                    self._block = block_class(params)
+            except (TypeError, ValueError) as exc:
+                self._fail(f"bad parameter: {exc}")
+
+        def setup_experiment(self, start_time: float, stop_time: float | None = None,
+                             tolerance: float | None = None) -> None:
+            self._t = float(start_time)
+            self._dirty = True
+
+        def exit_initialization_mode(self) -> None:
+            self._apply_params()
+            self._initialised = True
+            self._dirty = True
+
+        def do_step(self, current_time: float, step_size: float) -> bool:
+            if self._failed is not None:
+                self.log(f"{self.instance_name}: not stepping after the error: {self._failed}",
+                         Fmi2Status.error)
+                return False
+            if self._params_changed:
+                self._apply_params()
+                if self._failed is not None:
+                    return False
+            for (name, _, _), value in zip(inputs, self._u):
+                if not math.isfinite(value):
+                    self._fail(f"input {name} = {value!r} at t={current_time!r} is not finite")
+                    return False
+            try:
+                self._block.step(current_time, step_size, self._u)
+            except Exception as exc:  # noqa: BLE001 - must never reach pythonfmu
+                self._fail(f"step at t={current_time!r}: {type(exc).__name__}: {exc}")
+                return False
+            self._t = current_time + step_size
+            self._dirty = True
+            return True
+
+        # -- FMU state ---------------------------------------------------------------
+        def _get_fmu_state(self) -> dict[str, Any]:
+            return {"block": copy.deepcopy(self._block.get_state()), "u": list(self._u),
+                    "t": self._t, "params": dict(self._values), "failed": self._failed,
+                    "initialised": self._initialised}
+
+        def _set_fmu_state(self, state: dict[str, Any]) -> None:
+            if state["params"] != self._values:
+                self._values = dict(state["params"])
+                self._block = block_class(block_class.Params(**self._values))
+            self._block.set_state(copy.deepcopy(state["block"]))
+            self._u = list(state["u"])
+            self._t = state["t"]
+            self._failed = state["failed"]
+            self._initialised = state["initialised"]
+            self._params_changed = False
+            self._dirty = True
+
+        # -- model description ---------------------------------------------------------
+        def to_xml(self, model_options: dict[str, str] | None = None) -> Element:
+            root = super().to_xml(model_options or {})
+            cs = root.find("CoSimulation")
+            cs.set("canGetAndSetFMUstate", "true")
+            cs.set("canSerializeFMUstate", "true")
+            _add_units(root, cs)
+            meta = {f.name: f.metadata for f in param_fields}
+            units = {name: unit for name, unit, *_ in (*inputs, *outputs)}
+            for sv in root.find("ModelVariables"):
+                name = sv.get("name")
+                typed = sv[0]
+                unit = units.get(name) or (meta[name]["unit"] if name in meta else None)
+                if typed.tag == "Real" and unit in UNITS:
+                    typed.set("unit", unit)
+                if typed.tag == "Real" and typed.get("start") is not None:
+                    typed.set("start", repr(float(self._get([int(sv.get("valueReference"))])[0])))
+                if typed.tag in ("Real", "Integer") and name in meta:
+                    lo, hi = meta[name].get("lo"), meta[name].get("hi")
+                    if lo is not None and not meta[name].get("lo_open"):
+                        typed.set("min", repr(type(self._values[name])(lo)))
+                    if hi is not None:
+                        typed.set("max", repr(type(self._values[name])(hi)))
+            _write_model_structure(root, inputs, outputs, len(param_fields))
+            return root
+
+    BlockSlave.__name__ = BlockSlave.__qualname__ = f"{model_name}Base"
+    return BlockSlave
+
+
+def var_name(slave: Any, vr: int) -> str:
+    return slave.vars[vr].name
+
+
+def _add_units(root: Element, after: Element) -> None:
+    defs = Element("UnitDefinitions")
+    for name, exps in UNITS.items():
+        unit = SubElement(defs, "Unit", name=name)
+        SubElement(unit, "BaseUnit", {k: str(v) for k, v in exps.items()})
+    root.insert(list(root).index(after) + 1, defs)
+
+
+def _write_model_structure(root: Element, inputs: tuple, outputs: tuple, n_params: int) -> None:
+    """Outputs with their direct-feedthrough inputs; InitialUnknowns with those inputs and
+    every (exact) parameter. Indices are 1-based positions in ModelVariables, whose order
+    is inputs, outputs, parameters."""
+    old = root.find("ModelStructure")
+    root.remove(old)
+    structure = SubElement(root, "ModelStructure")
+    in_index = {name: i + 1 for i, (name, *_) in enumerate(inputs)}
+    first_out = len(inputs) + 1
+    params = [str(first_out + len(outputs) + k) for k in range(n_params)]
+    outs = SubElement(structure, "Outputs")
+    init = SubElement(structure, "InitialUnknowns")
+    for i, (_, _, _, deps) in enumerate(outputs):
+        feed = [str(in_index[d]) for d in deps]
+        SubElement(outs, "Unknown", index=str(first_out + i), dependencies=" ".join(feed))
+        SubElement(init, "Unknown", index=str(first_out + i),
+                   dependencies=" ".join(sorted(feed + params, key=int)))
