@@ -57,6 +57,7 @@ def make_slave_base(block_class: type, model_name: str, guid: str, description: 
             self._y: tuple[float, ...] = ()
             self._dirty = True
             self._t = 0.0
+            self._t0, self._h, self._steps = 0.0, None, 0  # t = t0 + steps * h, no drift
             self._initialised = False
             self._failed: str | None = None
             self._block = block_class(defaults)
@@ -154,7 +155,8 @@ def make_slave_base(block_class: type, model_name: str, guid: str, description: 
 
         def setup_experiment(self, start_time: float, stop_time: float | None = None,
                              tolerance: float | None = None) -> None:
-            self._t = float(start_time)
+            self._t = self._t0 = float(start_time)
+            self._h, self._steps = None, 0
             self._dirty = True
 
         def exit_initialization_mode(self) -> None:
@@ -171,6 +173,10 @@ def make_slave_base(block_class: type, model_name: str, guid: str, description: 
                 self._apply_params()
                 if self._failed is not None:
                     return False
+            if abs(current_time - self._t) > 1e-9 * max(1.0, abs(self._t)):
+                self._fail(f"communication point {current_time!r} s is not the FMU's time "
+                           f"{self._t!r} s")
+                return False
             for (name, _, _), value in zip(inputs, self._u):
                 if not math.isfinite(value):
                     self._fail(f"input {name} = {value!r} at t={current_time!r} is not finite")
@@ -180,14 +186,18 @@ def make_slave_base(block_class: type, model_name: str, guid: str, description: 
             except Exception as exc:  # noqa: BLE001 - must never reach pythonfmu
                 self._fail(f"step at t={current_time!r}: {type(exc).__name__}: {exc}")
                 return False
-            self._t = current_time + step_size
+            if step_size != self._h:  # a new step size starts a new time base
+                self._t0, self._h, self._steps = current_time, step_size, 0
+            self._steps += 1
+            self._t = self._t0 + self._steps * self._h
             self._dirty = True
             return True
 
         # -- FMU state ---------------------------------------------------------------
         def _get_fmu_state(self) -> dict[str, Any]:
             return {"block": copy.deepcopy(self._block.get_state()), "u": list(self._u),
-                    "t": self._t, "params": dict(self._values), "failed": self._failed,
+                    "t": self._t, "time_base": [self._t0, self._h, self._steps],
+                    "params": dict(self._values), "failed": self._failed,
                     "initialised": self._initialised}
 
         def _set_fmu_state(self, state: dict[str, Any]) -> None:
@@ -197,6 +207,7 @@ def make_slave_base(block_class: type, model_name: str, guid: str, description: 
             self._block.set_state(copy.deepcopy(state["block"]))
             self._u = list(state["u"])
             self._t = state["t"]
+            self._t0, self._h, self._steps = state["time_base"]
             self._failed = state["failed"]
             self._initialised = state["initialised"]
             self._params_changed = False

@@ -1,0 +1,314 @@
+"""A lean fixed-step FMI 2.0 co-simulation master on fmpy.
+
+Each FMU instance is loaded once; value-reference arrays and value buffers are ctypes
+arrays built before the run, so a communication step costs one fmi2SetReal, one
+fmi2GetReal and one fmi2DoStep per FMU and no new Python objects beyond the loop's.
+
+Algorithms:
+- gauss-seidel: at t_k, components in the order of the direct-feedthrough graph set
+  their inputs from the newest outputs and then report theirs; inputs fed by a later
+  component are set once more before every FMU steps from t_k to t_k+1. This is the
+  semantics of the direct simulator (DESIGN.md section 3), which it must reproduce.
+- jacobi: every FMU steps on the inputs exchanged at the previous communication point
+  (as libcosim does): all outputs at t_k are read first, then every input is set from
+  them, then all FMUs step. A feedthrough chain thus adds one step of delay per link.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .graph import feedthrough_order
+from .recording import Recording
+from .ssp import SystemStructure
+
+ALGORITHMS = ("gauss-seidel", "jacobi")
+_STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
+
+
+class MasterError(RuntimeError):
+    """A run stopped: names the component, the time and the FMU's own log lines."""
+
+    def __init__(self, message: str, partial: Recording | None = None) -> None:
+        super().__init__(message)
+        self.partial = partial
+
+
+class StructureError(ValueError):
+    """The system structure is inconsistent with its FMUs (caught before the run)."""
+
+
+@dataclass
+class _Instance:
+    name: str
+    fmu: Any  # fmpy FMU2Slave
+    md: Any
+    in_names: list[str]
+    out_names: list[str]
+    in_vr: Any
+    out_vr: Any
+    in_buf: Any
+    out_buf: Any
+    out_view: np.ndarray
+    log: list[str]
+
+
+# One extraction per FMU file (and content) per process: an FMU's shared library is
+# loaded once and reused, never unloaded.
+_EXTRACTED: dict[tuple[str, int, int], str] = {}
+
+
+# FMU log lines by instance name. fmpy's native logger proxy formats the variadic
+# message but keeps one global target, so there is one callbacks struct per process.
+_LOGS: dict[str, list[str]] = {}
+_CALLBACKS: list[Any] = []
+
+
+def _callbacks() -> Any:
+    if _CALLBACKS:
+        return _CALLBACKS[0]
+    from fmpy.fmi2 import (
+        fmi2CallbackAllocateMemoryTYPE,
+        fmi2CallbackFreeMemoryTYPE,
+        fmi2CallbackFunctions,
+        fmi2CallbackLoggerTYPE,
+    )
+    from fmpy.logging import addLoggerProxy
+
+    libc = ctypes.CDLL(None)
+    libc.calloc.restype = ctypes.c_void_p
+    libc.calloc.argtypes = [ctypes.c_size_t, ctypes.c_size_t]
+    libc.free.argtypes = [ctypes.c_void_p]
+
+    def logger(env: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
+        name = (instance or b"").decode(errors="replace")
+        text = (message or b"").decode(errors="replace")
+        _LOGS.setdefault(name, []).append(f"[{_STATUS.get(status, status)}] {text}")
+
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(logger)
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(libc.calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(libc.free)
+    addLoggerProxy(ctypes.byref(cb))
+    _CALLBACKS.extend([cb, logger, libc])
+    return cb
+
+
+def _fmu_key(path: Path) -> tuple[str, int, int]:
+    st = path.stat()
+    return (str(path.resolve()), st.st_mtime_ns, st.st_size)
+
+
+def _variables(md: Any) -> dict[str, Any]:
+    return {v.name: v for v in md.modelVariables}
+
+
+def check_structure(structure: SystemStructure, mds: dict[str, Any]) -> None:
+    """Refuse unknown variables, wrong causality, type or unit mismatches: both ends named."""
+    for src, sv, dst, dv in structure.connections:
+        label = f"connection {src}.{sv} -> {dst}.{dv}"
+        for comp in (src, dst):
+            if comp not in mds:
+                raise StructureError(f"{label}: no component {comp!r}")
+        a, b = _variables(mds[src]).get(sv), _variables(mds[dst]).get(dv)
+        if a is None:
+            raise StructureError(f"{label}: {src} has no variable {sv!r}")
+        if b is None:
+            raise StructureError(f"{label}: {dst} has no variable {dv!r}")
+        if a.causality != "output" or b.causality != "input":
+            raise StructureError(f"{label}: must connect an output ({src}.{sv} is "
+                                 f"{a.causality}) to an input ({dst}.{dv} is {b.causality})")
+        if a.type != b.type or a.type != "Real":
+            raise StructureError(f"{label}: type {a.type} -> {b.type} (only Real -> Real)")
+        if (a.unit or "") != (b.unit or ""):
+            raise StructureError(f"{label}: unit {a.unit or '1'} -> {b.unit or '1'}")
+    seen: dict[tuple[str, str], str] = {}
+    for src, sv, dst, dv in structure.connections:
+        if (dst, dv) in seen:
+            raise StructureError(f"connection {src}.{sv} -> {dst}.{dv}: input already fed by "
+                                 f"{seen[(dst, dv)]}")
+        seen[(dst, dv)] = f"{src}.{sv}"
+
+
+def _feedthrough(md: Any) -> dict[str, tuple[str, ...]]:
+    """output name -> names of the inputs it depends on directly (ModelStructure)."""
+    inputs = {v.name for v in md.modelVariables if v.causality == "input"}
+    out = {}
+    for unknown in md.outputs:
+        deps = unknown.dependencies
+        if deps is None:  # not declared: depends on every input (FMI 2.0 default)
+            out[unknown.variable.name] = tuple(sorted(inputs))
+        else:
+            out[unknown.variable.name] = tuple(d.name for d in deps if d.name in inputs)
+    return out
+
+
+class FmpyMaster:
+    """Instantiate a system structure's FMUs and step them; see the module docstring."""
+
+    def __init__(self, structure: SystemStructure, algorithm: str = "gauss-seidel") -> None:
+        from fmpy import extract, read_model_description
+
+        if algorithm not in ALGORITHMS:
+            raise ValueError(f"algorithm {algorithm!r}: choose one of {', '.join(ALGORITHMS)}")
+        self.structure, self.algorithm = structure, algorithm
+        self._unzipped = _EXTRACTED
+        mds = {}
+        for comp in structure.components:
+            if not comp.fmu.is_file():
+                raise StructureError(f"component {comp.name!r}: FMU {comp.fmu} not found "
+                                     "(build it with `python -m fmus.build`)")
+            try:
+                mds[comp.name] = read_model_description(str(comp.fmu))
+            except Exception as exc:  # noqa: BLE001 - fmpy raises several kinds
+                raise StructureError(f"component {comp.name!r}: {comp.fmu}: {exc}") from None
+            key = _fmu_key(comp.fmu)
+            if key not in self._unzipped:
+                self._unzipped[key] = extract(str(comp.fmu), unzipdir=tempfile.mkdtemp(
+                    prefix=f"robot_{comp.fmu.stem}_"))
+        check_structure(structure, mds)
+        self.mds = mds
+        feed = {n: _feedthrough(md) for n, md in mds.items()}
+        self.order = feedthrough_order([c.name for c in structure.components],
+                                       structure.connections, feed)
+
+    # ------------------------------------------------------------------------------
+    def _instantiate(self) -> dict[str, _Instance]:
+        from fmpy.fmi2 import FMU2Slave
+
+        callbacks = _callbacks()
+        instances: dict[str, _Instance] = {}
+        for comp in self.structure.components:
+            md = self.mds[comp.name]
+            log = _LOGS.setdefault(comp.name, [])
+            log.clear()
+            fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipped[_fmu_key(comp.fmu)],
+                            modelIdentifier=md.coSimulation.modelIdentifier,
+                            instanceName=comp.name)
+            fmu.instantiate(callbacks=callbacks, loggingOn=False)
+            variables = _variables(md)
+            ins = [v.name for v in md.modelVariables if v.causality == "input"]
+            outs = [v.name for v in md.modelVariables if v.causality == "output"]
+            out_buf = (ctypes.c_double * len(outs))()
+            instances[comp.name] = _Instance(
+                comp.name, fmu, md, ins, outs,
+                (ctypes.c_uint * len(ins))(*[variables[n].valueReference for n in ins]),
+                (ctypes.c_uint * len(outs))(*[variables[n].valueReference for n in outs]),
+                (ctypes.c_double * len(ins))(), out_buf,
+                np.frombuffer(out_buf, dtype=np.float64), log)
+        return instances
+
+    def _set_parameters(self, inst: _Instance, values: dict[str, tuple[str, Any]]) -> None:
+        variables = _variables(inst.md)
+        for name, (_kind, value) in values.items():
+            var = variables.get(name)
+            if var is None or var.causality != "parameter":
+                raise StructureError(f"component {inst.name!r}: no parameter {name!r}")
+            vr = [var.valueReference]
+            if var.type == "Real":
+                inst.fmu.setReal(vr, [float(value)])
+            elif var.type == "Integer":
+                inst.fmu.setInteger(vr, [int(value)])
+            elif var.type == "Boolean":
+                inst.fmu.setBoolean(vr, [bool(value)])
+            else:
+                inst.fmu.setString(vr, [str(value)])
+
+    def run(self, progress: Callable[[int, int], None] | None = None) -> Recording:
+        """Simulate from start_time to stop_time; every output at every t_k."""
+        from fmpy.fmi1 import FMICallException
+
+        st = self.structure
+        n_steps = round((st.stop_time - st.start_time) / st.step_size)
+        h = st.step_size
+        insts = self._instantiate()
+        order = [insts[n] for n in self.order]
+        names = [f"{i.name}.{o}" for i in order for o in i.out_names]
+        data = np.empty((n_steps + 1, len(names)))
+        t = st.start_time + h * np.arange(n_steps + 1)
+        pos = {i.name: k for k, i in enumerate(order)}
+        # wiring[dst] = [(dst input slot, src instance, src output slot, src is earlier)]
+        wiring: dict[str, list] = {i.name: [] for i in order}
+        for src, sv, dst, dv in st.connections:
+            s = insts[src]
+            wiring[dst].append((insts[dst].in_names.index(dv), s.out_buf,
+                                s.out_names.index(sv), pos[src] < pos[dst]))
+        early = {n: [(a, b, c) for a, b, c, e in w if e] for n, w in wiring.items()}
+        late = {n: [(a, b, c) for a, b, c, e in w if not e] for n, w in wiring.items()}
+        every = {n: [(a, b, c) for a, b, c, _ in w] for n, w in wiring.items()}
+        cols = []
+        col = 0
+        for inst in order:
+            cols.append((col, col + len(inst.out_names)))
+            col += len(inst.out_names)
+        jacobi = self.algorithm == "jacobi"
+        current, k = "initialisation", 0
+        try:
+            for inst in order:
+                current = inst.name
+                inst.fmu.setupExperiment(startTime=st.start_time)
+                inst.fmu.enterInitializationMode()
+                self._set_parameters(inst, dict(self._params(inst.name)))
+                inst.fmu.exitInitializationMode()
+            for k in range(n_steps + 1):
+                tk = float(t[k])
+                for inst, (a, b) in zip(order, cols):
+                    current = inst.name
+                    if not jacobi:
+                        buf = inst.in_buf
+                        for slot, src_buf, src_slot in early[inst.name]:
+                            buf[slot] = src_buf[src_slot]
+                        if inst.in_names:
+                            inst.fmu.fmi2SetReal(inst.fmu.component, inst.in_vr,
+                                                 len(inst.in_names), buf)
+                    inst.fmu.fmi2GetReal(inst.fmu.component, inst.out_vr, len(inst.out_names),
+                                         inst.out_buf)
+                    data[k, a:b] = inst.out_view
+                if k == n_steps:
+                    break
+                for inst in order:
+                    current = inst.name
+                    wires = every[inst.name] if jacobi else late[inst.name]
+                    if wires:
+                        buf = inst.in_buf
+                        for slot, src_buf, src_slot in wires:
+                            buf[slot] = src_buf[src_slot]
+                        inst.fmu.fmi2SetReal(inst.fmu.component, inst.in_vr,
+                                             len(inst.in_names), buf)
+                for inst in order:
+                    current = inst.name
+                    inst.fmu.fmi2DoStep(inst.fmu.component, tk, h, 1)
+                if progress is not None:
+                    progress(k + 1, n_steps)
+        except (FMICallException, StructureError) as exc:
+            log = "; ".join(insts[current].log[-3:]) if current in insts else ""
+            when = f"t = {float(t[k]):.6g} s" if k or current != "initialisation" else \
+                "initialisation"
+            partial = Recording(t, names, data).truncated(k + 1 if k else 0)
+            raise MasterError(f"FMU {current!r} failed at {when}: {exc}"
+                              + (f" | FMU log: {log}" if log else ""), partial) from None
+        finally:
+            self._free(insts)
+        return Recording(t=t, names=names, data=data)
+
+    def _params(self, name: str) -> dict[str, tuple[str, Any]]:
+        return next(c.parameters for c in self.structure.components if c.name == name)
+
+    @staticmethod
+    def _free(insts: dict[str, _Instance]) -> None:
+        for inst in insts.values():
+            try:
+                inst.fmu.terminate()
+            except Exception:  # noqa: BLE001 - already failed FMUs may refuse
+                pass
+            # fmi2FreeInstance only: pythonfmu's library must never be unloaded (its
+            # exit-time cleanup then touches freed memory), so it stays loaded and is
+            # reused by later runs from the same extracted folder.
+            inst.fmu.fmi2FreeInstance(inst.fmu.component)
