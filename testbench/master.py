@@ -12,6 +12,8 @@ Algorithms:
 - jacobi: every FMU steps on the inputs exchanged at the previous communication point
   (as libcosim does): all outputs at t_k are read first, then every input is set from
   them, then all FMUs step. A feedthrough chain thus adds one step of delay per link.
+  At t_0 the values are propagated once in feedthrough order, as libcosim's
+  initialisation does with its N rounds of exchange, so both start consistent.
 """
 
 from __future__ import annotations
@@ -41,6 +43,10 @@ class MasterError(RuntimeError):
         self.partial = partial
 
 
+class _Failed(Exception):
+    """An FMI call returned fmi2Discard, fmi2Error or fmi2Fatal."""
+
+
 class StructureError(ValueError):
     """The system structure is inconsistent with its FMUs (caught before the run)."""
 
@@ -50,6 +56,9 @@ class _Instance:
     name: str
     fmu: Any  # fmpy FMU2Slave
     md: Any
+    set_real: Any  # raw ctypes fmi2SetReal/GetReal/DoStep: no per-call wrapper cost
+    get_real: Any
+    do_step: Any
     in_names: list[str]
     out_names: list[str]
     in_vr: Any
@@ -104,6 +113,31 @@ def _callbacks() -> Any:
 def _fmu_key(path: Path) -> tuple[str, int, int]:
     st = path.stat()
     return (str(path.resolve()), st.st_mtime_ns, st.st_size)
+
+
+def _raw_functions(fmu: Any) -> tuple[Any, Any, Any]:
+    """fmi2SetReal, fmi2GetReal, fmi2DoStep of the FMU's library, bound to its component;
+    each returns the fmi2Status, which the caller checks."""
+    c = fmu.component
+    lib = fmu.dll
+    vr_p, real_p = ctypes.POINTER(ctypes.c_uint), ctypes.POINTER(ctypes.c_double)
+    fset, fget, fstep = lib.fmi2SetReal, lib.fmi2GetReal, lib.fmi2DoStep
+    for f in (fset, fget):
+        f.argtypes = [ctypes.c_void_p, vr_p, ctypes.c_size_t, real_p]
+        f.restype = ctypes.c_int
+    fstep.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
+    fstep.restype = ctypes.c_int
+
+    def set_real(vr: Any, n: int, buf: Any) -> int:
+        return fset(c, vr, n, buf)
+
+    def get_real(vr: Any, n: int, buf: Any) -> int:
+        return fget(c, vr, n, buf)
+
+    def do_step(t: float, h: float) -> int:
+        return fstep(c, t, h, 1)
+
+    return set_real, get_real, do_step
 
 
 def _variables(md: Any) -> dict[str, Any]:
@@ -197,8 +231,9 @@ class FmpyMaster:
             ins = [v.name for v in md.modelVariables if v.causality == "input"]
             outs = [v.name for v in md.modelVariables if v.causality == "output"]
             out_buf = (ctypes.c_double * len(outs))()
+            raw = _raw_functions(fmu)
             instances[comp.name] = _Instance(
-                comp.name, fmu, md, ins, outs,
+                comp.name, fmu, md, *raw, ins, outs,
                 (ctypes.c_uint * len(ins))(*[variables[n].valueReference for n in ins]),
                 (ctypes.c_uint * len(outs))(*[variables[n].valueReference for n in outs]),
                 (ctypes.c_double * len(ins))(), out_buf,
@@ -261,15 +296,15 @@ class FmpyMaster:
                 tk = float(t[k])
                 for inst, (a, b) in zip(order, cols):
                     current = inst.name
-                    if not jacobi:
+                    wires = early[inst.name]
+                    if wires and (not jacobi or k == 0):  # Jacobi too starts consistent
                         buf = inst.in_buf
-                        for slot, src_buf, src_slot in early[inst.name]:
+                        for slot, src_buf, src_slot in wires:
                             buf[slot] = src_buf[src_slot]
-                        if inst.in_names:
-                            inst.fmu.fmi2SetReal(inst.fmu.component, inst.in_vr,
-                                                 len(inst.in_names), buf)
-                    inst.fmu.fmi2GetReal(inst.fmu.component, inst.out_vr, len(inst.out_names),
-                                         inst.out_buf)
+                        if inst.set_real(inst.in_vr, len(inst.in_names), buf) > 1:
+                            raise _Failed("fmi2SetReal")
+                    if inst.get_real(inst.out_vr, len(inst.out_names), inst.out_buf) > 1:
+                        raise _Failed("fmi2GetReal")
                     data[k, a:b] = inst.out_view
                 if k == n_steps:
                     break
@@ -280,14 +315,16 @@ class FmpyMaster:
                         buf = inst.in_buf
                         for slot, src_buf, src_slot in wires:
                             buf[slot] = src_buf[src_slot]
-                        inst.fmu.fmi2SetReal(inst.fmu.component, inst.in_vr,
-                                             len(inst.in_names), buf)
+                        if inst.set_real(inst.in_vr, len(inst.in_names), buf) > 1:
+                            raise _Failed("fmi2SetReal")
                 for inst in order:
                     current = inst.name
-                    inst.fmu.fmi2DoStep(inst.fmu.component, tk, h, 1)
+                    status = inst.do_step(tk, h)
+                    if status > 1:
+                        raise _Failed(f"fmi2DoStep returned {_STATUS.get(status, status)}")
                 if progress is not None:
                     progress(k + 1, n_steps)
-        except (FMICallException, StructureError) as exc:
+        except (FMICallException, StructureError, _Failed) as exc:
             log = "; ".join(insts[current].log[-3:]) if current in insts else ""
             when = f"t = {float(t[k]):.6g} s" if k or current != "initialisation" else \
                 "initialisation"

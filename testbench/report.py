@@ -1,0 +1,180 @@
+"""Reports of a set of runs: table3.md beside the paper, and the figures as PNG.
+
+Plot functions take data and an optional matplotlib Axes and return the Figure, as
+in python-control; the caller saves and closes it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .metrics import tracking_error_m
+from .recording import Recording
+from .scenario import Scenario
+
+# Table 3 of the paper, "MSE value [cm]" (unit ambiguous: see table3.md).
+PAPER_TABLE3 = {("I", "pi"): 26.9, ("I", "flc"): 17.6, ("II", "pi"): 51.9, ("II", "flc"): 22.7}
+SNAPSHOTS_S = {"I": (0, 3, 6, 10, 15, 35), "II": (0, 3, 7, 13, 35)}
+COLOURS = {"pi": "tab:red", "flc": "tab:green"}
+LABELS = {"pi": "PI TTC", "flc": "FLC TTC"}
+
+
+def _fmt(x: float | None, digits: int = 1) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+def _ratio(a: float | None, b: float | None) -> float | None:
+    return None if a is None or b is None or b == 0 else a / b
+
+
+def table3_markdown(records: Sequence[dict]) -> str:
+    """Our MSE (cm^2) and RMSE (cm) beside the paper's Table 3, with FLC/PI and II/I."""
+    ours: dict[tuple[str, str], dict] = {(r["scenario"], r["controller"]): r for r in records}
+    lines = [
+        "# Table 3: tracking error, ours beside the paper's",
+        "",
+        "Error = distance between the desired (x*, y*) and the true robot position (x, y) at",
+        "the same communication point, over every point from 0 to t_end. The paper's column",
+        "is headed \"MSE value [cm]\": a mean square error would be in cm^2, so we give both",
+        "MSE (cm^2) and RMSE (cm). Nothing was tuned to the paper's values.",
+        "",
+        "| Scenario | TTC | paper \"MSE [cm]\" | ours MSE [cm^2] | ours RMSE [cm] | "
+        "max error [cm] | min clearance [m] | collision | seeds |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for (sc, ctrl), r in sorted(ours.items()):
+        seeds = r.get("seeds", [r["seed"]])
+        lines.append(
+            f"| {sc} | {ctrl.upper()} | {_fmt(PAPER_TABLE3.get((sc, ctrl)))} | "
+            f"{_fmt(r['mse_cm2'])}{_pm(r, 'mse_cm2')} | {_fmt(r['rmse_cm'], 2)}"
+            f"{_pm(r, 'rmse_cm', 2)} | {_fmt(r['max_error_cm'])} | "
+            f"{_fmt(r['min_clearance_m'], 3)} | {r['collision']} | {len(seeds)} |")
+    lines += ["", "## Ratios", "",
+              "| ratio | paper | ours (MSE) | ours (RMSE) |", "|---|---|---|---|"]
+
+    def get(sc: str, ctrl: str, key: str) -> float | None:
+        r = ours.get((sc, ctrl))
+        return None if r is None else r[key]
+
+    for label, a, b in (("FLC/PI, Scenario I", ("I", "flc"), ("I", "pi")),
+                        ("FLC/PI, Scenario II", ("II", "flc"), ("II", "pi")),
+                        ("II/I, PI", ("II", "pi"), ("I", "pi")),
+                        ("II/I, FLC", ("II", "flc"), ("I", "flc"))):
+        lines.append(f"| {label} | {_fmt(_ratio(PAPER_TABLE3[a], PAPER_TABLE3[b]), 2)} | "
+                     f"{_fmt(_ratio(get(*a, 'mse_cm2'), get(*b, 'mse_cm2')), 2)} | "
+                     f"{_fmt(_ratio(get(*a, 'rmse_cm'), get(*b, 'rmse_cm')), 2)} |")
+    return "\n".join(lines) + "\n"
+
+
+def _pm(r: dict, key: str, digits: int = 1) -> str:
+    std = r.get(f"{key}_std")
+    return "" if std is None else f" +- {std:.{digits}f}"
+
+
+def _robot(ax: Any, x: float, y: float, phi: float, b: float, colour: str) -> None:
+    from matplotlib.patches import Circle
+
+    ax.add_patch(Circle((x, y), b, fill=False, color=colour, lw=1.0))
+    ax.plot([x, x + b * math.cos(phi)], [y, y + b * math.sin(phi)], color=colour, lw=1.0)
+
+
+def plot_paths(scenario: Scenario, runs: dict[str, Recording], body_radius: float,
+               ax: Any = None) -> Any:
+    """2D paths like Fig. 8/11: virtual robot, each TTC, obstacles and snapshots."""
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle
+
+    fig, ax = (plt.subplots(figsize=(6.5, 6.5)) if ax is None else (ax.figure, ax))
+    snaps = SNAPSHOTS_S.get(scenario.name, SNAPSHOTS_S["I"])
+    moving = any(o.vx or o.vy for o in scenario.obstacles)
+    for i, o in enumerate(scenario.obstacles):
+        times = snaps if moving and (o.vx or o.vy) else (0.0,)
+        for k, t in enumerate(times):
+            cx, cy = o.centre(t)
+            alpha = 0.25 + 0.6 * (k + 1) / len(times)
+            ax.add_patch(Circle((cx, cy), o.r, color="0.4", alpha=alpha))
+        ax.annotate(str(i + 1), o.centre(0.0), ha="center", va="center", color="white")
+    any_rec = next(iter(runs.values()))
+    ax.plot(any_rec["vv.x_ref"], any_rec["vv.y_ref"], ":", color="tab:blue",
+            label="virtual robot")
+    for ctrl, rec in runs.items():
+        ax.plot(rec["plant.x"], rec["plant.y"], color=COLOURS[ctrl], lw=1.2, label=LABELS[ctrl])
+        for t in snaps:
+            k = int(np.argmin(np.abs(rec.t - t)))
+            _robot(ax, rec["plant.x"][k], rec["plant.y"][k], rec["plant.phi"][k], body_radius,
+                   COLOURS[ctrl])
+    for t in snaps:
+        k = int(np.argmin(np.abs(any_rec.t - t)))
+        _robot(ax, any_rec["vv.x_ref"][k], any_rec["vv.y_ref"][k], any_rec["vv.phi_ref"][k],
+               body_radius, "tab:blue")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"Scenario {scenario.name}: paths, snapshots at {', '.join(map(str, snaps))} s")
+    ax.legend(loc="upper right", fontsize=8)
+    return fig
+
+
+def plot_error(rec: Recording, label: str, ax: Any = None, colour: str = "k") -> Any:
+    """Tracking error over time like Fig. 6/7/9/10."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = (plt.subplots(figsize=(7, 3)) if ax is None else (ax.figure, ax))
+    ax.plot(rec.t, 100.0 * tracking_error_m(rec), color=colour, lw=1.0)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("error [cm]")
+    ax.set_title(f"Tracking error, {label}")
+    ax.grid(True, alpha=0.3)
+    return fig
+
+
+def plot_wheels(rec: Recording, label: str, w_max: float) -> Any:
+    """Wheel commands before (combined, filtered) and after the saturation."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    for ax, side, name in ((axes[0], "L", "left"), (axes[1], "D", "right")):
+        ax.plot(rec.t, rec[f"cc.w{side}"], lw=0.5, color="0.6", label="combined (eq. 7)")
+        ax.plot(rec.t, rec[f"filter.w{side}_f"], lw=0.8, color="tab:blue", label="filtered")
+        ax.plot(rec.t, rec[f"sat.w{side}_s"], lw=0.8, color="tab:red", label="saturated")
+        ax.axhline(w_max, color="k", lw=0.5, ls="--")
+        ax.axhline(-w_max, color="k", lw=0.5, ls="--")
+        lim = 4 * w_max
+        ax.set_ylim(-lim, lim)
+        ax.set_ylabel(f"{name} [rad/s]")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="upper right", fontsize=7)
+    axes[0].set_title(f"Wheel commands, {label} (combined clipped to +-{4 * w_max:g} in view)")
+    axes[1].set_xlabel("t [s]")
+    return fig
+
+
+def write_figures(out: Path, scenario: Scenario, runs: dict[str, Recording], body_radius: float,
+                  w_max: float) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+
+    def save(fig: Any, name: str) -> None:
+        path = out / name
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        written.append(path)
+
+    save(plot_paths(scenario, runs, body_radius), f"scenario_{scenario.name}_paths.png")
+    for ctrl, rec in runs.items():
+        label = f"{LABELS[ctrl]} and OAC, Scenario {scenario.name}"
+        save(plot_error(rec, label, colour=COLOURS[ctrl]),
+             f"scenario_{scenario.name}_{ctrl}_error.png")
+        save(plot_wheels(rec, label, w_max), f"scenario_{scenario.name}_{ctrl}_wheels.png")
+    return written
