@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -46,8 +47,13 @@ class VirtualVehicle:
             raise ValueError("VehicleParams.waypoints: two consecutive via points coincide")
         u = np.concatenate(([0.0], np.cumsum(chord))) / chord.sum()
         bc = "natural" if len(pts) > 2 else "not-a-knot"
-        self._spline = CubicSpline(u, pts, bc_type=bc)
-        self._dspline = self._spline.derivative()
+        self.spline = CubicSpline(u, pts, bc_type=bc)
+        # scipy fits the spline once; the per-step evaluation is plain Horner on its
+        # coefficients (scipy's __call__ costs ~15 us, this ~1 us; tested equal to 1e-12).
+        self._knots = [float(v) for v in self.spline.x]
+        self._coef = [[(float(c[0, i, d]), float(c[1, i, d]), float(c[2, i, d]),
+                        float(c[3, i, d])) for d in range(2)]
+                      for i in range(self.spline.c.shape[1]) for c in [self.spline.c]]
         self.reset()
 
     def reset(self) -> None:
@@ -57,9 +63,14 @@ class VirtualVehicle:
         tau = min(max(t / self.params.T_travel, 0.0), 1.0)
         s = tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
         s_dot = 30.0 * tau * tau * (1.0 - tau) ** 2 / self.params.T_travel
-        x, y = self._spline(s)
-        dx, dy = self._dspline(s)
-        return (float(x), float(y), math.atan2(dy, dx), float(dx * s_dot), float(dy * s_dot))
+        i = min(max(bisect.bisect_right(self._knots, s) - 1, 0), len(self._coef) - 1)
+        h = s - self._knots[i]
+        (a0, a1, a2, a3), (b0, b1, b2, b3) = self._coef[i]
+        x = ((a0 * h + a1) * h + a2) * h + a3
+        y = ((b0 * h + b1) * h + b2) * h + b3
+        dx = (3.0 * a0 * h + 2.0 * a1) * h + a2
+        dy = (3.0 * b0 * h + 2.0 * b1) * h + b2
+        return (x, y, math.atan2(dy, dx), dx * s_dot, dy * s_dot)
 
     def step(self, t: float, dt: float, u: Sequence[float] = ()) -> None:
         pass

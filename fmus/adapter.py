@@ -81,6 +81,8 @@ def make_slave_base(block_class: type, model_name: str, guid: str, description: 
                                         variability=variability, initial=Fmi2Initial.exact,
                                         description=f.metadata["description"],
                                         start=getattr(defaults, f.name)), ("par", f.name))
+            self._in_vrs = [vr for vr, r in enumerate(self._role) if r[0] == "in"]
+            self._out_vrs = [vr for vr, r in enumerate(self._role) if r[0] == "out"]
 
         # -- variables -------------------------------------------------------------
         def _register(self, var: Any, role: tuple[str, Any]) -> None:
@@ -102,6 +104,8 @@ def make_slave_base(block_class: type, model_name: str, guid: str, description: 
             return self._y
 
         def _get(self, vrs: list[int]) -> list[Any]:
+            if vrs == self._out_vrs:  # the master's one call per step
+                return list(self._outputs())
             values = []
             for vr in vrs:
                 kind, key = self._role[vr]
@@ -114,6 +118,10 @@ def make_slave_base(block_class: type, model_name: str, guid: str, description: 
             return values
 
         def _set(self, vrs: list[int], values: list[Any]) -> None:
+            if vrs == self._in_vrs:  # the master's one call per step
+                self._u = list(values)
+                self._dirty = True
+                return
             for vr, value in zip(vrs, values):
                 kind, key = self._role[vr]
                 if kind == "in":
