@@ -189,13 +189,16 @@ def make_slave_base(block_class: type, model_name: str, guid: str, description: 
                 if not math.isfinite(value):
                     self._fail(f"input {name} = {value!r} at t={current_time!r} is not finite")
                     return False
+            # Communication points are t0 + k*h from an integer k: a master whose points
+            # and steps jitter by rounding (libcosim passes differences of nanosecond
+            # times) is read as meaning that grid, so every master sees the same block.
+            if self._h is None or abs(step_size - self._h) > 1e-9 * self._h:
+                self._t0, self._h, self._steps = self._t, step_size, 0
             try:
-                self._block.step(current_time, step_size, self._u)
+                self._block.step(self._t, self._h, self._u)
             except Exception as exc:  # noqa: BLE001 - must never reach pythonfmu
                 self._fail(f"step at t={current_time!r}: {type(exc).__name__}: {exc}")
                 return False
-            if step_size != self._h:  # a new step size starts a new time base
-                self._t0, self._h, self._steps = current_time, step_size, 0
             self._steps += 1
             self._t = self._t0 + self._steps * self._h
             self._dirty = True

@@ -3,13 +3,22 @@
 from __future__ import annotations
 
 import argparse
+import subprocess
 import sys
 import tempfile
 import zipfile
 from pathlib import Path
 
-from .bundle import source_hash, stage
+from .bundle import ROOT, source_hash, stage
 from .catalogue import BY_NAME, FMUS, FmuSpec
+from .reference import write_reference
+
+
+def block_class(spec: FmuSpec) -> type:
+    """The block class of this project (not the bundled copy) for an FMU spec."""
+    import importlib
+
+    return getattr(importlib.import_module(spec.module), spec.class_name)
 
 DEFAULT_OUT = Path("build") / "fmus"
 
@@ -22,43 +31,59 @@ def built_hash(fmu: Path) -> str | None:
         return None
 
 
-def build_one(spec: FmuSpec, out: Path, force: bool = False) -> tuple[Path, bool]:
-    """Returns (path, rebuilt)."""
+def is_up_to_date(spec: FmuSpec, out: Path) -> bool:
+    fmu = out / f"{spec.model_name}.fmu"
+    return fmu.exists() and built_hash(fmu) == source_hash(spec)
+
+
+def build_one(spec: FmuSpec, out: Path) -> Path:
+    """Build one FMU in this process (a fresh one: see build_all)."""
     from pythonfmu.builder import FmuBuilder
 
     fmu = out / f"{spec.model_name}.fmu"
-    digest = source_hash(spec)
-    if not force and fmu.exists() and built_hash(fmu) == digest:
-        return fmu, False
     out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="robotfmu_") as tmp:
-        script, files = stage(spec, Path(tmp), digest)
-        FmuBuilder.build_FMU(script, dest=fmu, project_files=files)
-    return fmu, True
+        script, files = stage(spec, Path(tmp) / "src", source_hash(spec))
+        docs = Path(tmp) / "documentation"
+        write_reference(block_class(spec), spec.model_name, docs)
+        FmuBuilder.build_FMU(script, dest=fmu, project_files=files, documentation_folder=docs)
+    return fmu
 
 
 def build_all(out: Path = DEFAULT_OUT, names: list[str] | None = None, force: bool = False,
               verbose: bool = True) -> dict[str, Path]:
+    """Build what changed, in a subprocess: pythonfmu's builder imports the entry scripts
+    and, in a process that already runs FMUs, would find an FMU's bundled copy of
+    pythonfmu (without binaries) first on sys.path."""
     specs = [BY_NAME[n] for n in names] if names else list(FMUS)
-    paths = {}
-    for spec in specs:
-        path, rebuilt = build_one(spec, out, force)
-        paths[spec.model_name] = path
-        if verbose:
-            print(f"{'built' if rebuilt else 'up to date'}: {path}")
-    return paths
+    stale = [s.model_name for s in specs if force or not is_up_to_date(s, out)]
+    if stale:
+        cmd = [sys.executable, "-m", "fmus.build", "--out", str(out), "--in-process", *stale]
+        res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+        if res.returncode != 0:
+            raise RuntimeError(f"building {', '.join(stale)} failed:\n{res.stderr.strip()}")
+    if verbose:
+        for spec in specs:
+            state = "built" if spec.model_name in stale else "up to date"
+            print(f"{state}: {out / (spec.model_name + '.fmu')}")
+    return {s.model_name: out / f"{s.model_name}.fmu" for s in specs}
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m fmus.build", description=__doc__)
     p.add_argument("--out", type=Path, default=DEFAULT_OUT)
     p.add_argument("--force", action="store_true", help="rebuild even if up to date")
+    p.add_argument("--in-process", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("names", nargs="*", help=f"FMUs to build (default all: {', '.join(BY_NAME)})")
     args = p.parse_args(argv)
     unknown = [n for n in args.names if n not in BY_NAME]
     if unknown:
         print(f"error: unknown FMU {unknown[0]!r} (known: {', '.join(BY_NAME)})", file=sys.stderr)
         return 2
+    if args.in_process:  # the worker of build_all: a fresh interpreter
+        for name in args.names or list(BY_NAME):
+            build_one(BY_NAME[name], args.out)
+        return 0
     build_all(args.out, args.names, args.force)
     return 0
 

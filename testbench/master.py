@@ -226,7 +226,7 @@ class FmpyMaster:
             fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipped[_fmu_key(comp.fmu)],
                             modelIdentifier=md.coSimulation.modelIdentifier,
                             instanceName=comp.name)
-            fmu.instantiate(callbacks=callbacks, loggingOn=False)
+            fmu.instantiate(callbacks=callbacks, loggingOn=True)  # errors reach the log
             variables = _variables(md)
             ins = [v.name for v in md.modelVariables if v.causality == "input"]
             outs = [v.name for v in md.modelVariables if v.causality == "output"]

@@ -47,6 +47,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-build", action="store_true", help="use the FMUs in --fmu-dir as they are")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
                    help="worker processes (default: one per core)")
+    p.add_argument("--ssd", type=Path, default=None, metavar="FILE.ssd|FILE.ssp",
+                   help="run this SSP system structure as it is (no scenario, no checks)")
     p.add_argument("--figures", action=argparse.BooleanOptionalAction, default=True)
     p.add_argument("--out", type=Path, default=Path("results"))
     return p
@@ -151,9 +153,9 @@ def _prepare(args: argparse.Namespace) -> tuple[list[System], RunOptions]:
     names = list(BUILT_IN) if args.scenario == "all" else [args.scenario]
     controllers = list(CONTROLLERS) if args.controller == "all" else [args.controller]
     if args.seeds < 1:
-        raise SettingError(f"--seeds {args.seeds}: must be >= 1")
+        raise SettingError("", f"--seeds {args.seeds}: must be >= 1")
     if args.seed is not None and args.seed < 0:
-        raise SettingError(f"--seed {args.seed}: must be >= 0")
+        raise SettingError("", f"--seed {args.seed}: must be >= 0")
     algorithm = args.algorithm or NATIVE_ALGORITHM[args.engine]
     opts = RunOptions(engine=args.engine, algorithm=algorithm, fmu_dir=args.fmu_dir,
                       ssd_dir=args.out / "ssp")
@@ -194,8 +196,39 @@ def _write_ssp_archives(systems: list[System], opts: RunOptions, out: Path) -> N
             write_ssp(s, opts.fmu_dir, out / "ssp" / f"scenario_{key[0]}_{key[1]}.ssp")
 
 
+def _run_ssd(args: argparse.Namespace) -> int:
+    """Run a user's .ssd/.ssp with the fmpy master or libcosim; time series only."""
+    from .engines import run_structure
+    from .master import StructureError
+    from .ssp import SsdError, read_system_structure
+
+    engine = "fmpy" if args.engine == "direct" else args.engine
+    opts = RunOptions(engine=engine, algorithm=args.algorithm or NATIVE_ALGORITHM[engine])
+    try:
+        check_options(opts)
+        structure = read_system_structure(args.ssd)
+        rec = run_structure(structure, opts)
+    except (SsdError, StructureError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except EngineError as exc:
+        print(f"error: {args.ssd}: {exc}", file=sys.stderr)
+        if exc.partial is not None:
+            args.out.mkdir(parents=True, exist_ok=True)
+            exc.partial.write_csv(args.out / f"{args.ssd.stem}_partial.csv")
+            print(f"wrote {args.out / (args.ssd.stem + '_partial.csv')} "
+                  f"({len(exc.partial.t)} points)", file=sys.stderr)
+        return 1
+    args.out.mkdir(parents=True, exist_ok=True)
+    rec.write_csv(args.out / f"{args.ssd.stem}.csv")
+    print(f"wrote {args.out / (args.ssd.stem + '.csv')} ({len(rec.t)} points)")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    if args.ssd is not None:
+        return _run_ssd(args)
     try:
         systems, opts = _prepare(args)
         if opts.engine != "direct":

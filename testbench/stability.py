@@ -52,13 +52,15 @@ class BadInput(ValueError):
 
 # ---- nonlinear runs --------------------------------------------------------------------------
 
-def engine_simulate(engine: str) -> Simulate:
-    """The simulator for an engine name of testbench.run (only 'direct' before the FMUs)."""
-    from .run import ENGINES, run_engine
+def engine_simulate(engine: str, fmu_dir: Path | None = None) -> Simulate:
+    """The simulator of a testbench engine (direct, fmpy, libcosim) with its own algorithm."""
+    from .engines import ENGINES, NATIVE_ALGORITHM, RunOptions, run_system
 
     if engine not in ENGINES:
         raise BadInput(f"--engine {engine}: unknown (engines: {', '.join(ENGINES)})")
-    return lambda system: run_engine(engine, system)
+    opts = RunOptions(engine=engine, algorithm=NATIVE_ALGORITHM[engine],
+                      **({} if fmu_dir is None else {"fmu_dir": fmu_dir}))
+    return lambda system: run_system(system, opts)
 
 
 def validation_scenario(ts: float, base: str = "I") -> Scenario:
@@ -78,7 +80,8 @@ def judge(t: np.ndarray, e: np.ndarray) -> dict:
     rms_prev = float(np.sqrt(np.mean(e[prev] ** 2))) if finite and prev.any() else math.inf
     max_last = float(np.max(e[last])) if finite else math.inf
     ok = finite and max_last < E_MAX_M and rms_last <= GROWTH * rms_prev + GROWTH_ABS_M
-    return {"observed_stable": bool(ok), "max_error_last_m": max_last,
+    rmse = float(np.sqrt(np.mean(e ** 2))) if finite else math.inf
+    return {"observed_stable": bool(ok), "max_error_last_m": max_last, "rmse_m": rmse,
             "rms_error_last_m": rms_last, "rms_error_prev_m": rms_prev}
 
 
@@ -87,25 +90,39 @@ def run_case(ti: float, ts: float, settings: dict, seed: int | None, simulate: S
     """One closed-loop run on the validation scenario; seed None = measurement noise off."""
     s = {**settings, "ttc.Ti": ti, "ttc.T_s": ts, **(NOISE_OFF if seed is None else {})}
     system = build_system(validation_scenario(ts), "pi", seed=seed, settings=s)
-    rec = simulate(system)
-    e = tracking_error_m(rec)
-    return judge(np.asarray(rec.t), e), rec
+    from .engines import EngineError
+
+    try:
+        rec = simulate(system)
+    except EngineError as exc:  # a run that stops (overflow, FMU error) is not stable
+        if exc.partial is None:
+            return {"observed_stable": False, "max_error_last_m": math.inf, "rmse_m": math.inf,
+                    "rms_error_last_m": math.inf, "rms_error_prev_m": math.inf,
+                    "error": str(exc)}, None
+        rec = exc.partial
+        res = judge(np.asarray(rec.t), tracking_error_m(rec))
+        return res | {"observed_stable": False, "error": str(exc)}, rec
+    return judge(np.asarray(rec.t), tracking_error_m(rec)), rec
 
 
 def saturation_and_heading(rec: Any, w_max: float) -> dict:
-    """How the nonlinear loop really runs: wheel saturation and the heading oscillation."""
+    """How the nonlinear loop really runs: wheel saturation and the heading wiggle (5-25 s)."""
     wl, wd = rec["filter.wL_f"], rec["filter.wD_f"]
     t = np.asarray(rec.t)
     moving = (t > 5.0) & (t < 25.0)
     dev = np.angle(np.exp(1j * (rec["plant.phi"] - rec["vv.phi_ref"])))[moving]
-    dev = dev - dev.mean()
-    crossings = np.nonzero(np.diff(np.sign(dev)) > 0)[0]
-    period = float(np.mean(np.diff(t[moving][crossings]))) if len(crossings) > 2 else math.nan
+    s = np.sin(dev) - np.mean(np.sin(dev))
+    f = np.fft.rfftfreq(len(s), float(t[1] - t[0]))
+    power = np.abs(np.fft.rfft(s)) ** 2
+    peaks = [i for i in range(1, len(power) - 1)
+             if power[i] >= power[i - 1] and power[i] >= power[i + 1]]
+    top = sorted(sorted(peaks, key=lambda i: -power[i])[:3], key=lambda i: f[i])
     return {
         "saturated_any_fraction": float(np.mean((np.abs(wl) > w_max) | (np.abs(wd) > w_max))),
         "saturated_both_fraction": float(np.mean((np.abs(wl) > w_max) & (np.abs(wd) > w_max))),
-        "heading_deviation_p95_deg": float(np.degrees(np.percentile(np.abs(dev), 95))),
-        "heading_period_s": period,
+        "heading_within_30deg_fraction": float(np.mean(np.abs(dev) < math.radians(30.0))),
+        "heading_backwards_fraction": float(np.mean(np.abs(dev) > math.pi / 2)),
+        "heading_spectral_peaks_hz": [float(f[i]) for i in top],
     }
 
 
@@ -180,11 +197,12 @@ def analyse(p: sm.LoopParams, tis: Sequence[float], ts_sweep: Sequence[float],
         pred = predicted_stable(p, ti)
         band = crit_d is not None and abs(ti / crit_d - 1.0) <= BAND
         res, rec = run_case(ti, p.T_s, settings, None, simulate)
-        recs[f"{ti:g}"] = rec
+        if rec is not None:
+            recs[f"{ti:g}"] = rec
         data["validation"].append({"ti_s": ti, "predicted_stable": pred,
                                    "observed_stable": res["observed_stable"],
                                    "within_10pct_of_crit": band, **res})
-        if math.isclose(ti, p.Ti):
+        if math.isclose(ti, p.Ti) and rec is not None:
             data["heading_loop"]["observed"] = saturation_and_heading(rec, p.w_max)
         runs = [run_case(ti, p.T_s, settings, s, simulate)[0] for s in seeds]
         if runs:
@@ -218,7 +236,7 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m testbench.stability",
                                 description=__doc__.split("\n")[0])
     p.add_argument("--ti", type=float, nargs="+", default=None, metavar="S",
-                   help="T_i values of the sweep (default: 40 values from 0.05 to 5 s and "
+                   help="T_i values of the sweep (default: 25 values from 0.05 to 5 s and "
                         "the paper's)")
     p.add_argument("--ts", type=float, default=None, metavar="S",
                    help="sampling time T_s of the discrete analysis and the runs "
@@ -233,7 +251,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="linear analysis only, no closed-loop runs")
     p.add_argument("--set", dest="settings", action="append", default=[],
                    metavar="BLOCK.PARAM=VALUE", help="override a block parameter (repeatable)")
-    p.add_argument("--engine", default="direct", help="simulation engine (default: direct)")
+    p.add_argument("--engine", default="direct",
+                   help="engine of the runs: direct (default), fmpy or libcosim")
+    p.add_argument("--fmu-dir", type=Path, default=None,
+                   help="FMUs for the fmpy/libcosim engines (default: build/fmus)")
     p.add_argument("--out", type=Path, default=Path("results/stability"))
     return p
 
@@ -257,7 +278,7 @@ def _prepare(args: argparse.Namespace) -> tuple[sm.LoopParams, list[float], dict
     if args.ti is not None:
         tis = _positive("--ti", args.ti)
     else:
-        tis = sorted({*np.geomspace(0.05, 5.0, 40).round(6).tolist(), p.Ti})
+        tis = sorted({*np.geomspace(0.05, 5.0, 25).round(6).tolist(), p.Ti})
     return p, tis, settings
 
 
@@ -277,7 +298,7 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         p, tis, settings = _prepare(args)
-        simulate = None if args.no_validation else engine_simulate(args.engine)
+        simulate = None if args.no_validation else engine_simulate(args.engine, args.fmu_dir)
     except (BadInput, SettingError, ScenarioError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -169,8 +169,13 @@ def is_discrete(loop: Any) -> bool:
 
 
 def stability_measure(loop: Any) -> float:
-    """Max pole radius - 1 (discrete) or max real part (continuous): < 0 means stable."""
-    poles = closed_loop_poles(loop)
+    """Max pole radius - 1 (discrete) or max real part (continuous): < 0 means stable.
+
+    Roots of den + num of the SISO loop (what feedback(L, 1) computes), without building
+    the closed-loop object: the bisections call this thousands of times."""
+    num = np.asarray(loop.num[0][0], dtype=float)
+    den = np.asarray(loop.den[0][0], dtype=float)
+    poles = np.roots(np.polyadd(den, num))
     if is_discrete(loop):
         return float(np.max(np.abs(poles))) - 1.0
     return float(np.max(poles.real))
@@ -224,7 +229,7 @@ def margins(loop: Any, n: int = 3000) -> Margins:
 # ---- critical Ti -----------------------------------------------------------------------------
 
 def ti_crit(p: LoopParams, loop_fn: Callable[[LoopParams], Any], lo: float = 1e-3,
-            hi: float = 100.0, n_grid: int = 80, rtol: float = 1e-10) -> float | None:
+            hi: float = 100.0, n_grid: int = 36, rtol: float = 1e-10) -> float | None:
     """Smallest Ti above which the loop is stable (up to `hi`), by bisection on the pole
     radius (discrete) or real part (continuous). None if no Ti in [lo, hi] stabilises it;
     0.0 if every Ti in the grid is stable."""

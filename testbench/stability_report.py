@@ -38,7 +38,7 @@ def write_figures(p: sm.LoopParams, data: dict, recs: dict, out: Path) -> dict[s
              f"discrete L(z), T_s = {p.T_s:g} s": sm.position_loop_discrete(p),
              "textbook ZOH": sm.position_loop_zoh(p)}
     w = np.geomspace(0.1, math.pi / p.T_s * 0.999, 800)
-    fig, ax = plt.subplots(1, 3, figsize=(15, 4.5))
+    fig, ax = plt.subplots(1, 3, figsize=(15, 4.5), layout="constrained")
     for label, loop in loops.items():
         h = _freq(loop, w)
         ax[0].semilogx(w, 20 * np.log10(np.abs(h)), label=label)
@@ -60,7 +60,7 @@ def write_figures(p: sm.LoopParams, data: dict, recs: dict, out: Path) -> dict[s
     # Pole map over Ti.
     rows = data["margins"]
     tis = np.array([r["ti_s"] for r in rows])
-    fig, ax = plt.subplots(1, 2, figsize=(12, 5))
+    fig, ax = plt.subplots(1, 2, figsize=(12, 5), layout="constrained")
     c = np.log10(tis)
     for r, ci in zip(rows, c):
         z = np.array([complex(*q) for q in r["poles_z"]])
@@ -79,7 +79,7 @@ def write_figures(p: sm.LoopParams, data: dict, recs: dict, out: Path) -> dict[s
     figs["pole_map"] = _save(plt, fig, out, "pole_map.png")
 
     # Margins versus Ti.
-    fig, ax = plt.subplots(1, 2, figsize=(12, 4.5))
+    fig, ax = plt.subplots(1, 2, figsize=(12, 4.5), layout="constrained")
     gm = [np.nan if r["gain_margin_db"] is None else r["gain_margin_db"] for r in rows]
     ax[0].semilogx(tis, gm, "o-", ms=3, label="discrete")
     ax[1].semilogx(tis, [_nan(r["phase_margin_deg"]) for r in rows], "o-", ms=3,
@@ -98,7 +98,7 @@ def write_figures(p: sm.LoopParams, data: dict, recs: dict, out: Path) -> dict[s
 
     # Critical Ti versus T_s.
     ts_rows = data["ts_sweep"]
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig, ax = plt.subplots(figsize=(7, 4.5), layout="constrained")
     ts = [r["ts_s"] for r in ts_rows]
     ax.semilogy(ts, [_nan(r["ti_crit_discrete_s"]) for r in ts_rows], "o-",
                 label="implementation (filter output held)")
@@ -112,7 +112,7 @@ def write_figures(p: sm.LoopParams, data: dict, recs: dict, out: Path) -> dict[s
     figs["ti_crit_vs_ts"] = _save(plt, fig, out, "ti_crit_vs_ts.png")
 
     if recs:
-        fig, ax = plt.subplots(figsize=(9, 4.5))
+        fig, ax = plt.subplots(figsize=(9, 4.5), layout="constrained")
         for key, rec in recs.items():
             e = np.hypot(rec["vv.x_ref"] - rec["plant.x"], rec["vv.y_ref"] - rec["plant.y"])
             ax.semilogy(rec.t, np.maximum(e, 1e-4), lw=0.8, label=f"Ti = {key} s")
@@ -129,7 +129,6 @@ def _nan(x: float | None) -> float:
 
 
 def _save(plt: Any, fig: Any, out: Path, name: str) -> str:
-    fig.tight_layout()
     fig.savefig(out / name, dpi=110)
     plt.close(fig)
     return name
@@ -282,18 +281,22 @@ def report_text(data: dict, figs: dict[str, str]) -> str:
         f"{2 * math.pi / hd['w_phase_crossover_rad_s']:.3f} s).\n")
     obs = h.get("observed")
     if obs:
+        paper = [v for v in data["validation"] if math.isclose(v["ti_s"], ti)]
+        rmse = f" (RMS {100 * paper[0]['rmse_m']:.1f} cm over the run)" if paper else ""
+        peaks = ", ".join(f"{x:.2f}" for x in obs["heading_spectral_peaks_hz"])
         add(f"What the saturation does (nonlinear loop, Ti = {ti:g} s, no noise, 5-25 s): the "
-            "heading oscillation grows until the filtered wheel commands exceed +-15 rad/s; "
-            f"then it stays bounded. At least one wheel is saturated "
+            "heading oscillation grows until the filtered wheel commands pass +-15 rad/s and "
+            f"then stays bounded. At least one wheel is saturated "
             f"{100 * obs['saturated_any_fraction']:.0f} % of the steps, both "
-            f"{100 * obs['saturated_both_fraction']:.0f} %; the heading swings by "
-            f"+-{obs['heading_deviation_p95_deg']:.0f} deg (95th percentile) about the path "
-            f"with a period of {obs['heading_period_s']:.2f} s (describing-function estimate: "
-            f"the -180 deg crossing, {2 * math.pi / hd['w_phase_crossover_rad_s']:.2f} s). "
-            "The robot wiggles along the path, alternately turning on the spot (wheels at "
-            "+15/-15) and driving; the tracking error stays at a few cm because the wiggle "
-            "is fast compared with the position loop. The saturation is what keeps this loop "
-            "bounded: the linear analysis says plainly that a_phi is too large for any T_s.\n")
+            f"{100 * obs['saturated_both_fraction']:.0f} %. The heading is within 30 deg of the "
+            f"path {100 * obs['heading_within_30deg_fraction']:.0f} % of the time and faces "
+            f"backwards {100 * obs['heading_backwards_fraction']:.0f} % (the robot overshoots "
+            "the reference, v_z flips and it turns on the spot). It is not a clean limit "
+            f"cycle: the spectrum of sin(phi - phi*) has its largest peaks at {peaks} Hz "
+            f"(describing-function estimate for a memoryless saturation: the -180 deg crossing, "
+            f"{hd['w_phase_crossover_rad_s'] / (2 * math.pi):.2f} Hz). The tracking error stays "
+            f"bounded{rmse}. The saturation is what keeps this loop bounded: the linear "
+            "analysis says plainly that a_phi is too large for any T_s.\n")
 
     add("## 5. Why the nonlinear loop tolerates smaller Ti than predicted\n")
     add("With the wheels saturated most of the time, a change of a_v |v_z| reaches the "
@@ -306,9 +309,15 @@ def report_text(data: dict, figs: dict[str, str]) -> str:
     for r in data["effective_gain"]:
         add(f"| {r['fraction']:g} | " + " | ".join(
             _f(r["ti_crit_discrete_s"][t], ".3f", "none") for t in tss) + " |")
-    add("\nThe observed boundaries (section 6) correspond to an effective gain of roughly "
-        "50-80 % of r a_v: the linear prediction with the full gain is conservative, and more "
-        "so at larger T_s.\n")
+    lo, hi = _observed_bracket(data["validation"])
+    if lo is not None and hi is not None:
+        fits = [f"{q['fraction']:g}" for q in data["effective_gain"]
+                if (c := q["ti_crit_discrete_s"].get(f"{ts:g}")) is not None and lo <= c <= hi]
+        add(f"\nWithout noise the nonlinear loop at T_s = {ts:g} s turns unstable between Ti = "
+            f"{lo:.3g} and {hi:.3g} s (section 6); gain fractions whose Ti_crit falls in that "
+            f"bracket: {', '.join(fits) or 'none of the listed'}. The linear prediction with the "
+            "full gain errs on the safe side near T_s = 0.01 s; at larger T_s the discrepancy "
+            "grows (section 6, T_s table).\n")
 
     add("## 6. Validation against the nonlinear closed loop\n")
     add("Runs: Scenario I's path and start, obstacles removed (the combiner passes the TTC "
@@ -349,9 +358,10 @@ def report_text(data: dict, figs: dict[str, str]) -> str:
             add(f"| {v['ts_s']:g} | {_f(v['ti_crit_discrete_s'], '.3f', 'none')} | "
                 f"{_yn(v['predicted_stable'])} | {_yn(v['observed_stable'])} | "
                 + ", ".join("S" if s else "U" for s in v["observed_stable_noisy"]) + " |")
-        add("\nAt larger T_s the linear model is pessimistic (section 5): runs it calls "
-            "unstable can survive, but only by luck of the saturated heading limit cycle; "
-            "with noise they fail too.\n")
+        add("\nWhere the linear model predicts instability at this Ti (larger T_s) the "
+            "nonlinear runs are erratic: some survive, some run away, depending on the noise "
+            "realisation and on the saturated heading wiggle (section 5). None of these T_s "
+            "gives dependable stability; the predicted-stable ones all survived.\n")
     if "validation" in figs:
         add(f"![validation runs]({figs['validation']})\n")
 
@@ -362,21 +372,52 @@ def report_text(data: dict, figs: dict[str, str]) -> str:
         "oscillates with growing amplitude, the integral winds up, both wheels saturate "
         "forward and the robot drives off.")
     add(f"- The paper's Ti = {ti:g} s is stable at T_s = {ts:g} s with a thin phase margin "
-        f"({_f(pd['phase_margin_deg'], '.1f')} deg). For a margin of about 15 deg choose "
-        "Ti >= 1.5-2 s; the tracking error hardly changes (section 6: a few cm either way).")
+        f"({_f(pd['phase_margin_deg'], '.1f')} deg). For a phase margin of 15 deg or more "
+        f"choose Ti >= {_f(_ti_for_pm(data, 15.0), '.2g', '?')} s (section 2)." + _rmse_note(data))
     add(f"- **T_s must stay well below 1/(r a_v Kp) = {data['ts_max_any_ti_s'] * 1000:.1f} ms**;"
         f" at T_s = 0.02 s Ti_crit is already "
         f"{_f(_ts_row(data, 0.02), '.2f', 'none')} s. A larger Kp or a_v shortens the "
         "admissible T_s (K T_s < 1), a larger filter tau does not rescue it.")
     add(f"- The heading gain a_phi/T_s of eq. 4 is linearly unstable for a_phi > b/r = "
         f"{h['a_phi_max_discrete']:g} at any T_s; the paper's value works only through the "
-        "wheel saturation, at the price of a permanent wiggle and saturated wheels. For a "
-        "linear heading loop use a_phi below b/r (about 0.5 b/r gives a well damped loop), "
-        "or replace 1/T_s by a fixed time constant.")
+        "wheel saturation, at the price of a permanent wiggle and saturated wheels. "
+        "r a_phi / b < 1 is only the stability limit: a damping of 0.7 with the filter needs "
+        f"K_h = 1/(4 0.7^2 tau) = {1 / (1.96 * p['tau']):.2f} 1/s, i.e. a_phi = K_h b T_s / r "
+        f"= {ts * p['b'] / (1.96 * p['tau'] * p['r']):.3f} at T_s = {ts:g} s: a fixed heading "
+        "gain instead of 1/T_s, and a heading filter faster than G_F, are the linear fixes.")
     add("- Rerun for other parameters: `python -m testbench.stability --set ttc.Kp=4 "
         "--set filter.tau=0.1 --ts 0.02 --out DIR`.")
     add("")
     return "\n".join(L)
+
+
+def _observed_bracket(rows: list[dict]) -> tuple[float | None, float | None]:
+    """(largest Ti observed unstable, next Ti) such that every Ti above is observed stable."""
+    for i in range(len(rows) - 1, -1, -1):
+        if not rows[i]["observed_stable"]:
+            return (rows[i]["ti_s"], rows[i + 1]["ti_s"]) if i + 1 < len(rows) else (None, None)
+    return None, None
+
+
+def _ti_for_pm(data: dict, pm: float) -> float | None:
+    """Smallest swept Ti from which on the discrete phase margin stays >= pm."""
+    rows = data["margins"]
+    for i, r in enumerate(rows):
+        if all(q["phase_margin_deg"] is not None and q["phase_margin_deg"] >= pm
+               for q in rows[i:]):
+            return r["ti_s"]
+    return None
+
+
+def _rmse_note(data: dict) -> str:
+    v = data["validation"]
+    if not v:
+        return ""
+    paper = min(v, key=lambda x: abs(x["ti_s"] - data["ti_paper_s"]))
+    big = v[-1]
+    return (f" In the noise-free runs the RMS tracking error is {100 * paper['rmse_m']:.1f} cm "
+            f"at Ti = {paper['ti_s']:g} s and {100 * big['rmse_m']:.1f} cm at Ti = "
+            f"{big['ti_s']:.3g} s: on this path a larger Ti costs no accuracy.")
 
 
 def _ts_row(data: dict, ts: float) -> float | None:

@@ -13,7 +13,7 @@ from typing import Any
 from controllers import Combiner, FuzzyTtc, Oac, OutputFilter, PiTtc, VirtualVehicle
 from plant import DiffDrive, ObstacleSensor, Saturation
 
-from .scenario import CONTROLLERS, Scenario
+from .scenario import CONTROLLERS, Scenario, ScenarioError
 
 # Component name -> block class; "ttc" is the PI or the fuzzy controller.
 TTC_CLASSES = {"pi": PiTtc, "flc": FuzzyTtc}
@@ -48,7 +48,11 @@ CONNECTIONS = {
 
 
 class SettingError(ValueError):
-    """A --set (or scenario [set]) entry that names no parameter or has a bad value."""
+    """A --set entry that names no parameter or has a bad value."""
+
+    def __init__(self, key: str, message: str) -> None:
+        super().__init__(f"--set {key}: {message}" if key else message)
+        self.key, self.message = key, message
 
 
 @dataclass(frozen=True)
@@ -83,7 +87,7 @@ def parse_settings(items: list[str]) -> dict[str, str]:
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or "." not in key:
-            raise SettingError(f"--set {item!r}: expected BLOCK.PARAM=VALUE")
+            raise SettingError("", f"--set {item!r}: expected BLOCK.PARAM=VALUE")
         out[key.strip()] = value.strip()
     return out
 
@@ -101,7 +105,7 @@ def _convert(key: str, f: dataclasses.Field, value: Any) -> Any:
             return int(value)
         return str(value)
     except (TypeError, ValueError):
-        raise SettingError(f"--set {key}={value}: not a valid {kind.__name__}") from None
+        raise SettingError(key, f"{value!r} is not a valid {kind.__name__}") from None
 
 
 def _targets(key: str, controller: str) -> str | None:
@@ -114,7 +118,7 @@ def _targets(key: str, controller: str) -> str | None:
     if block in BLOCKS:
         return block
     names = ", ".join(["ttc", *CONTROLLERS, *BLOCKS])
-    raise SettingError(f"--set {key}: unknown block '{block}' (blocks: {names})")
+    raise SettingError(key, f"unknown block '{block}' (blocks: {names})")
 
 
 def check_settings(settings: dict[str, Any], controllers: list[str]) -> None:
@@ -129,7 +133,7 @@ def check_settings(settings: dict[str, Any], controllers: list[str]) -> None:
             cls = TTC_CLASSES[ctrl] if comp == "ttc" else BLOCKS[comp]
             hits.append(name in {f.name for f in dataclasses.fields(cls.Params)})
         if not any(hits):
-            raise SettingError(f"--set {key}: no parameter '{name}' in the selected runs' "
+            raise SettingError(key, f"no parameter '{name}' in the selected runs' "
                                f"'{key.split('.', 1)[0]}' block")
 
 
@@ -137,7 +141,7 @@ def build_system(scenario: Scenario, controller: str, seed: int | None = None,
                  settings: dict[str, Any] | None = None) -> System:
     """Components with the scenario's values, then the scenario's [set], then `settings`."""
     if controller not in TTC_CLASSES:
-        raise SettingError(f"unknown controller {controller!r} (pi or flc)")
+        raise SettingError("", f"unknown controller {controller!r} (pi or flc)")
     seed = scenario.seed if seed is None else seed
     x0, y0, phi0 = scenario.start
     values: dict[str, dict[str, Any]] = {
@@ -148,20 +152,13 @@ def build_system(scenario: Scenario, controller: str, seed: int | None = None,
                                           for o in scenario.obstacles)},
         "plant": {"x0": x0, "y0": y0, "phi0": phi0, "seed": seed},
     }
-    merged = {**scenario.settings, **(settings or {})}
+    try:
+        check_settings(scenario.settings, list(TTC_CLASSES))
+        _apply(values, scenario.settings, controller)
+    except SettingError as exc:  # the scenario file's [set]: name the file and the field
+        raise ScenarioError(scenario.path, f"set.{exc.key}", exc.message) from None
+    _apply(values, settings or {}, controller)
     classes = {"ttc": TTC_CLASSES[controller], **BLOCKS}
-    for key, raw in merged.items():
-        comp = _targets(key, controller)
-        if comp is None:
-            continue
-        name = key.split(".", 1)[1]
-        fields = {f.name: f for f in dataclasses.fields(classes[comp].Params)}
-        if name not in fields:
-            if key.startswith("ttc."):
-                continue  # a parameter of the other TTC (checked by check_settings)
-            raise SettingError(f"--set {key}: no parameter '{name}' in block '{comp}' "
-                               f"(parameters: {', '.join(fields)})")
-        values.setdefault(comp, {})[name] = _convert(key, fields[name], raw)
     # The sensor's body radius follows the plant's unless set explicitly.
     plant_b = values["plant"].get("b", DiffDrive.Params().b)
     values["sensor"].setdefault("b", plant_b)
@@ -173,9 +170,26 @@ def build_system(scenario: Scenario, controller: str, seed: int | None = None,
             params = cls.Params(**values.get(name, {}))
             cls(params)  # validates the parameters once, here, with a clear message
         except ValueError as exc:
-            raise SettingError(f"block '{name}': {exc}") from None
+            raise SettingError("", f"block '{name}': {exc}") from None
         components.append(Component(name, cls, params))
     return System(scenario, controller, seed, tuple(components), tuple(CONNECTIONS[controller]))
+
+
+def _apply(values: dict[str, dict[str, Any]], settings: dict[str, Any], controller: str) -> None:
+    """Merge 'block.param' settings into the per-component parameter values."""
+    classes = {"ttc": TTC_CLASSES[controller], **BLOCKS}
+    for key, raw in settings.items():
+        comp = _targets(key, controller)
+        if comp is None:
+            continue
+        name = key.split(".", 1)[1]
+        fields = {f.name: f for f in dataclasses.fields(classes[comp].Params)}
+        if name not in fields:
+            if key.startswith("ttc."):
+                continue  # a parameter of the other TTC (checked by check_settings)
+            raise SettingError(key, f"no parameter '{name}' in block '{comp}' "
+                               f"(parameters: {', '.join(fields)})")
+        values.setdefault(comp, {})[name] = _convert(key, fields[name], raw)
 
 
 def body_radius(system: System) -> float:

@@ -1,0 +1,205 @@
+"""The fmpy master against the direct oracle, libcosim, and bad system structures."""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fmus.bundle import PYTHONFMU_KEEPALIVE
+from testbench.direct import simulate
+from testbench.engines import RunOptions, run_libcosim_structure
+from testbench.graph import AlgebraicLoopError
+from testbench.master import FmpyMaster, MasterError, StructureError
+from testbench.scenario import load_scenario
+from testbench.ssp import read_system_structure, write_ssd, write_ssp
+from testbench.system import build_system
+
+from .fmu_support import ROOT, TEST_FMU_DIR, built_fmus
+
+
+@pytest.fixture(scope="module")
+def fmu_dir() -> Path:
+    built_fmus()
+    return TEST_FMU_DIR
+
+
+def _structure(system, fmu_dir, tmp_path, name="s.ssd"):
+    return read_system_structure(write_ssd(system, fmu_dir, tmp_path / name))
+
+
+@pytest.mark.parametrize("scenario", ["I", "II", "III"])
+@pytest.mark.parametrize("controller", ["pi", "flc"])
+def test_gauss_seidel_reproduces_direct_bit_for_bit(fmu_dir, tmp_path, scenario, controller):
+    system = build_system(load_scenario(scenario), controller)
+    fmi = FmpyMaster(_structure(system, fmu_dir, tmp_path)).run()
+    ref = simulate(system)
+    assert sorted(fmi.names) == sorted(ref.names)
+    np.testing.assert_array_equal(fmi.t, ref.t)
+    for name in ref.names:
+        np.testing.assert_array_equal(fmi[name], ref[name], err_msg=name)
+
+
+@pytest.mark.parametrize("controller", ["pi", "flc"])
+def test_jacobi_master_agrees_with_libcosim(fmu_dir, tmp_path, controller):
+    sc = dataclasses.replace(load_scenario("II"), t_end=10.0)
+    structure = _structure(build_system(sc, controller), fmu_dir, tmp_path)
+    ours = FmpyMaster(structure, "jacobi").run()
+    theirs = run_libcosim_structure(structure)
+    assert sorted(ours.names) == sorted(theirs.names)
+    for name in ours.names:
+        np.testing.assert_allclose(ours[name], theirs[name], rtol=0, atol=1e-9, err_msg=name)
+    # ... and Jacobi is a different algorithm: it does not reproduce Gauss-Seidel
+    gs = FmpyMaster(structure, "gauss-seidel").run()
+    assert np.max(np.abs(gs["plant.x"] - ours["plant.x"])) > 1e-6
+
+
+def test_ssp_archive_runs_the_same(fmu_dir, tmp_path):
+    system = build_system(dataclasses.replace(load_scenario("I"), t_end=2.0), "flc")
+    archive = write_ssp(system, fmu_dir, tmp_path / "I_flc.ssp")
+    rec = FmpyMaster(read_system_structure(archive)).run()
+    np.testing.assert_array_equal(rec["plant.x"], simulate(system)["plant.x"])
+
+
+def _edit_ssd(path: Path, old: str, new: str) -> Path:
+    text = path.read_text()
+    assert old in text
+    path.write_text(text.replace(old, new))
+    return path
+
+
+def _system():
+    return build_system(dataclasses.replace(load_scenario("I"), t_end=1.0), "pi")
+
+
+def test_algebraic_loop_is_refused_naming_the_components(fmu_dir, tmp_path):
+    p = write_ssd(_system(), fmu_dir, tmp_path / "loop.ssd")
+    # feed the saturation's output back into the combiner: cc -> filter -> sat stays,
+    # and sat.wL_s -> cc.wLt closes a loop through two feedthrough blocks
+    _edit_ssd(p, 'startElement="ttc" startConnector="wLt"', 'startElement="sat" '
+              'startConnector="wL_s"')
+    _edit_ssd(p, 'startElement="filter" startConnector="wL_f" endElement="sat"',
+              'startElement="cc" startConnector="wL" endElement="sat"')
+    with pytest.raises(AlgebraicLoopError, match="cc.*sat|sat.*cc"):
+        FmpyMaster(read_system_structure(p))
+
+
+def test_unknown_variable_is_refused_naming_both_ends(fmu_dir, tmp_path):
+    p = _edit_ssd(write_ssd(_system(), fmu_dir, tmp_path / "bad.ssd"),
+                  'endElement="oac" endConnector="bearing"',
+                  'endElement="oac" endConnector="bearing_deg"')
+    with pytest.raises(StructureError, match=r"sensor\.bearing -> oac\.bearing_deg.*no variable"):
+        FmpyMaster(read_system_structure(p))
+
+
+def test_unit_mismatch_is_refused_naming_both_ends(fmu_dir, tmp_path):
+    p = _edit_ssd(write_ssd(_system(), fmu_dir, tmp_path / "unit.ssd"),
+                  'startElement="oac" startConnector="dw"',
+                  'startElement="plant" startConnector="x"')
+    with pytest.raises(StructureError, match=r"plant\.x -> cc\.dw: unit m -> rad/s"):
+        FmpyMaster(read_system_structure(p))
+
+
+def test_missing_fmu_is_refused(fmu_dir, tmp_path):
+    p = write_ssd(_system(), tmp_path / "nowhere", tmp_path / "missing.ssd")
+    with pytest.raises(StructureError, match="FMU .*VirtualVehicle.fmu not found"):
+        FmpyMaster(read_system_structure(p))
+
+
+FLAKY_BLOCK = '''
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class FlakyParams:
+    w_max: float = field(default=15.0, metadata={"unit": "rad/s", "description": "limit"})
+    fail_at: float = field(default=0.5, metadata={"unit": "s", "description": "failure time"})
+
+
+class FlakySaturation:
+    """Saturation's ports; raises in the step that starts at fail_at."""
+    INPUTS = (("wL", "rad/s", "left"), ("wD", "rad/s", "right"))
+    OUTPUTS = (("wL_s", "rad/s", "left out", ("wL",)), ("wD_s", "rad/s", "right out", ("wD",)))
+    Params = FlakyParams
+
+    def __init__(self, params=None):
+        self.params = params or FlakyParams()
+
+    def reset(self):
+        pass
+
+    def outputs(self, t, u):
+        m = self.params.w_max
+        return (min(max(u[0], -m), m), min(max(u[1], -m), m))
+
+    def step(self, t, dt, u):
+        if t >= self.params.fail_at - 1e-9:
+            raise RuntimeError("motor driver overheated")
+
+    def get_state(self):
+        return {}
+
+    def set_state(self, state):
+        pass
+'''
+
+
+@pytest.fixture(scope="module")
+def flaky_fmu(tmp_path_factory) -> Path:
+    """A Saturation look-alike built with the project's adapter that fails at t = 0.5 s."""
+    src = tmp_path_factory.mktemp("flaky_src")
+    pkg = src / "flakyfmu"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    shutil.copy2(ROOT / "fmus" / "adapter.py", pkg / "adapter.py")
+    (pkg / "block.py").write_text(FLAKY_BLOCK)
+    script = src / "flakyfmu_slave.py"
+    script.write_text(
+        PYTHONFMU_KEEPALIVE
+        + "from flakyfmu.adapter import make_slave_base\n"
+        "from flakyfmu.block import FlakySaturation as _B\n"
+        "Fmi2Slave = make_slave_base(_B, model_name='Flaky', guid='flaky-1', "
+        "description='fails on purpose')\n\n\n"
+        "class Flaky(Fmi2Slave):\n    pass\n")
+    out = tmp_path_factory.mktemp("flaky_fmu")
+    # a fresh interpreter: this one runs FMUs, whose bundled pythonfmu has no binaries
+    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d",
+                    str(out), str(pkg)], check=True, capture_output=True)
+    return out / "Flaky.fmu"
+
+
+def test_fmu_error_mid_run_names_fmu_time_and_log_and_keeps_partial(fmu_dir, tmp_path,
+                                                                    flaky_fmu):
+    shutil.copy2(flaky_fmu, tmp_path / "Flaky.fmu")
+    p = write_ssd(_system(), fmu_dir, tmp_path / "flaky.ssd")
+    text = p.read_text()
+    text = re.sub(r'(name="sat" type="application/x-fmu-sharedlibrary" source=")[^"]+"',
+                  r'\1Flaky.fmu"', text)
+    text = text.replace('<ssv:Parameter name="w_max">', '<ssv:Parameter name="w_max">', 1)
+    p.write_text(text)
+    with pytest.raises(MasterError) as exc:
+        FmpyMaster(read_system_structure(p)).run()
+    msg = str(exc.value)
+    assert "'sat'" in msg and "t = 0.5 s" in msg and "motor driver overheated" in msg
+    assert len(exc.value.partial.t) == 51  # t = 0 ... 0.5 s were recorded
+    # the command line: one line on stderr, exit 1, partial CSV written
+    res = subprocess.run([sys.executable, "-m", "testbench.run", "--ssd", str(p), "--out",
+                          str(tmp_path / "out")], capture_output=True, text=True, cwd=ROOT)
+    assert res.returncode == 1
+    assert "Traceback" not in res.stderr
+    assert res.stderr.splitlines()[0].startswith("error: ") and "t = 0.5 s" in res.stderr
+    partial = np.loadtxt(tmp_path / "out" / "flaky_partial.csv", delimiter=",", skiprows=1)
+    assert partial.shape[0] == 51
+
+
+def test_options_that_do_not_fit_are_refused(fmu_dir):
+    from testbench.engines import check_options
+
+    with pytest.raises(ValueError, match="libcosim runs only its own algorithm"):
+        check_options(RunOptions(engine="libcosim", algorithm="gauss-seidel"))
