@@ -60,6 +60,10 @@ def engine_simulate(engine: str, fmu_dir: Path | None = None) -> Simulate:
         raise BadInput(f"--engine {engine}: unknown (engines: {', '.join(ENGINES)})")
     opts = RunOptions(engine=engine, algorithm=NATIVE_ALGORITHM[engine],
                       **({} if fmu_dir is None else {"fmu_dir": fmu_dir}))
+    if engine != "direct":  # the FMUs, built if missing or outdated
+        from fmus.build import build_all
+
+        build_all(opts.fmu_dir, verbose=False)
     return lambda system: run_system(system, opts)
 
 
@@ -251,8 +255,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="linear analysis only, no closed-loop runs")
     p.add_argument("--set", dest="settings", action="append", default=[],
                    metavar="BLOCK.PARAM=VALUE", help="override a block parameter (repeatable)")
-    p.add_argument("--engine", default="direct",
-                   help="engine of the runs: direct (default), fmpy or libcosim")
+    p.add_argument("--engine", default="fmpy",
+                   help="engine of the validation runs: fmpy (the FMUs, default), direct "
+                        "or libcosim")
     p.add_argument("--fmu-dir", type=Path, default=None,
                    help="FMUs for the fmpy/libcosim engines (default: build/fmus)")
     p.add_argument("--out", type=Path, default=Path("results/stability"))

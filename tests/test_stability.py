@@ -14,6 +14,8 @@ import pytest
 from testbench import stability as st
 from testbench import stability_model as sm
 
+from .fmu_support import built_fmus
+
 P = sm.LoopParams()
 
 
@@ -130,8 +132,10 @@ def test_observed_criterion() -> None:
 @pytest.fixture(scope="module")
 def cli_out(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("stability")
+    # the validation runs go through the nine FMUs under the fmpy master (the default)
     assert st.main(["--ts-sweep", "0.01", "0.05", "--validate-ts", "0.01", "0.05",
-                    "--seeds", "1", "--out", str(out)]) == 0
+                    "--seeds", "1", "--fmu-dir", str(built_fmus().popitem()[1].parent),
+                    "--out", str(out)]) == 0
     return out
 
 

@@ -1,0 +1,163 @@
+"""`python -m testbench.bench`: per-step cost of each engine on one system, as ratios.
+
+All figures come from one run on this machine (best of --repeat), so only their ratios
+mean anything. Writes OUT/bench.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import json
+import sys
+import time
+from pathlib import Path
+
+
+def _best(fn, repeat: int) -> float:
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def _fmi_call_cost(fmu: Path, n: int = 20000) -> float:
+    """Seconds per raw fmi2GetReal on one pythonfmu FMU: the floor of any master."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    from .master import _raw_functions
+
+    md = read_model_description(str(fmu))
+    f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)),
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bench")
+    f.instantiate()
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    f.exitInitializationMode()
+    _, get_real, _ = _raw_functions(f)
+    outs = [v.valueReference for v in md.modelVariables if v.causality == "output"]
+    vr = (ctypes.c_uint * len(outs))(*outs)
+    buf = (ctypes.c_double * len(outs))()
+    t0 = time.perf_counter()
+    for _ in range(n):
+        get_real(vr, len(outs), buf)
+    cost = (time.perf_counter() - t0) / n
+    f.terminate()
+    f.fmi2FreeInstance(f.component)
+    return cost
+
+
+def _fuzzy_cost(n: int = 300) -> dict[str, float] | None:
+    """Our TSK engine against simpful on the same 20-rule TTC (why ours is hand-written)."""
+    try:
+        import simpful  # noqa: F401 - test dependency, optional here
+    except ImportError:
+        return None
+    import contextlib
+    import io
+
+    from controllers.fuzzy import build_ttc_system
+
+    fis = build_ttc_system()
+    x = {"distance": 0.2, "angle": 0.3, "orientation": -0.2}
+    t0 = time.perf_counter()
+    for _ in range(n):
+        fis.evaluate(x)
+    ours = (time.perf_counter() - t0) / n
+    with contextlib.redirect_stdout(io.StringIO()):
+        fs = _simpful_ttc(fis)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            for var, value in x.items():
+                fs.set_variable(var, value)
+            fs.Sugeno_inference(["v", "w"])
+        theirs = (time.perf_counter() - t0) / n
+    return {"ours_s": ours, "simpful_s": theirs, "simpful_over_ours": theirs / ours}
+
+
+def _simpful_ttc(fis):
+    import simpful as sf
+
+    fs = sf.FuzzySystem(show_banner=False, operators=["AND_PRODUCT"])
+    for var, sets in fis.sets.items():
+        fsets = []
+        for name, mf in sets.items():
+            pts = list(zip(mf.xs, mf.mus))
+            fsets.append(sf.FuzzySet(points=[list(p) for p in pts], term=name))
+        fs.add_linguistic_variable(var, sf.LinguisticVariable(fsets))
+    rules = []
+    for i, rule in enumerate(fis.rules):
+        fs.set_crisp_output_value(f"v{i}", rule.consequents[0])
+        fs.set_crisp_output_value(f"w{i}", rule.consequents[1])
+        cond = " AND ".join(f"({v} IS {s})" for v, s in rule.antecedent)
+        rules += [f"IF {cond} THEN (v IS v{i})", f"IF {cond} THEN (w IS w{i})"]
+    fs.add_rules(rules)
+    return fs
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m testbench.bench", description=__doc__)
+    p.add_argument("--scenario", default="II")
+    p.add_argument("--controller", default="pi", choices=("pi", "flc"))
+    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--fmu-dir", type=Path, default=Path("build") / "fmus")
+    p.add_argument("--out", type=Path, default=Path("results"))
+    args = p.parse_args(argv)
+
+    from fmus.build import build_all
+
+    from .direct import simulate
+    from .engines import run_libcosim_structure
+    from .master import FmpyMaster
+    from .scenario import load_scenario
+    from .ssp import read_system_structure, write_ssd
+    from .system import build_system
+
+    build_all(args.fmu_dir, verbose=False)
+    system = build_system(load_scenario(args.scenario), args.controller)
+    structure = read_system_structure(write_ssd(system, args.fmu_dir,
+                                                args.out / "bench" / "bench.ssd"))
+    steps = system.scenario.steps
+    gs, jac = FmpyMaster(structure, "gauss-seidel"), FmpyMaster(structure, "jacobi")
+    print(f"scenario {args.scenario} / {args.controller}: {steps} steps, 9 FMUs, best of "
+          f"{args.repeat}", flush=True)
+    per_step = {
+        "direct": _best(lambda: simulate(system), args.repeat) / steps,
+        "fmpy_gauss_seidel": _best(gs.run, args.repeat) / steps,
+        "fmpy_jacobi": _best(jac.run, args.repeat) / steps,
+        "libcosim": _best(lambda: run_libcosim_structure(structure), args.repeat) / steps,
+    }
+    call = _fmi_call_cost(args.fmu_dir / "Saturation.fmu")
+    calls_per_step = 23  # 9 doStep + 9 getReal + 5 setReal (VirtualVehicle has no inputs,
+    # plant and filter get their inputs once, after the pass)
+    fuzzy = _fuzzy_cost()
+    base = per_step["direct"]
+    result = {
+        "scenario": args.scenario, "controller": args.controller, "steps": steps,
+        "per_step_s": per_step,
+        "ratio_to_direct": {k: v / base for k, v in per_step.items()},
+        "libcosim_over_fmpy_jacobi": per_step["libcosim"] / per_step["fmpy_jacobi"],
+        "pythonfmu_call_s": call,
+        "fmi_calls_per_step": calls_per_step,
+        "share_of_fmpy_step_in_fmi_calls": calls_per_step * call / per_step["fmpy_gauss_seidel"],
+        "fuzzy_engine": fuzzy,
+    }
+    for k, v in per_step.items():
+        print(f"  {k:<18} {v * 1e6:8.1f} us/step   x{v / base:5.2f} of direct")
+    print(f"  libcosim / fmpy jacobi: x{result['libcosim_over_fmpy_jacobi']:.2f}")
+    print(f"  one pythonfmu fmi2GetReal: {call * 1e6:.2f} us; {calls_per_step} FMI calls per "
+          f"step = {100 * result['share_of_fmpy_step_in_fmi_calls']:.0f} % of the fmpy step")
+    if fuzzy:
+        print(f"  TSK inference (20 rules): ours {fuzzy['ours_s'] * 1e6:.1f} us, simpful "
+              f"{fuzzy['simpful_s'] * 1e6:.0f} us (x{fuzzy['simpful_over_ours']:.0f})")
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "bench.json").write_text(json.dumps(result, indent=2) + "\n")
+    print(f"wrote {args.out / 'bench.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
