@@ -149,7 +149,9 @@ def plot_wheels(rec: Recording, label: str, w_max: float) -> Any:
         ax.set_ylabel(f"{name} [rad/s]")
         ax.grid(True, alpha=0.3)
     axes[0].legend(loc="upper right", fontsize=7)
-    axes[0].set_title(f"Wheel commands, {label} (combined clipped to +-{4 * w_max:g} in view)")
+    axes[0].set_title(f"Wheel commands, {label}", fontsize=10)
+    axes[1].text(0.01, 0.03, f"view limited to +-{4 * w_max:g} rad/s; dashed: +-{w_max:g} rad/s",
+                 transform=axes[1].transAxes, fontsize=7)
     axes[1].set_xlabel("t [s]")
     return fig
 

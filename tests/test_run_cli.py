@@ -136,3 +136,14 @@ def test_readme_opens_with_the_two_commands():
     assert "python -m testbench.run" in blocks[0] and "pytest" in blocks[1]
     ci = (ROOT / ".ci" / "run").read_text()
     assert "python -m pytest -q" in blocks[1] and "python -m pytest -q" in ci
+
+
+def test_malformed_ssd_is_one_line_and_exit_2(tmp_path):
+    bad = tmp_path / "bad.ssd"
+    bad.write_text('<?xml version="1.0"?><ssd:SystemStructureDescription '
+                   'xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" '
+                   'version="1.0" name="x"><ssd:Nonsense/></ssd:SystemStructureDescription>')
+    res = cli("--ssd", str(bad), "--out", str(tmp_path / "o"), cwd=tmp_path)
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(bad) in lines[0] and "SSP" in lines[0]
