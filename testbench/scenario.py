@@ -212,13 +212,44 @@ def scenario_path(name_or_path: str) -> Path:
     return Path(name_or_path)
 
 
-def load_scenario(name_or_path: str) -> Scenario:
-    path = scenario_path(name_or_path)
+def _read_toml(path: Path) -> dict:
     try:
         with open(path, "rb") as fh:
-            data = tomllib.load(fh)
+            return tomllib.load(fh)
     except FileNotFoundError:
         raise ScenarioError(path, "file", "not found") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(path, "syntax", str(exc)) from None
-    return parse_scenario(data, path)
+
+
+def _merge(base: dict, over: dict) -> dict:
+    """Tables merge key by key; anything else (numbers, arrays such as [[obstacles]])
+    in `over` replaces the base's value."""
+    out = dict(base)
+    for key, value in over.items():
+        out[key] = (_merge(out[key], value) if isinstance(value, dict)
+                    and isinstance(out.get(key), dict) else value)
+    return out
+
+
+def _resolve_base(data: dict, path: Path, seen: tuple[Path, ...] = ()) -> dict:
+    """`base = "other.toml"` (relative to this file): start from that scenario's tables."""
+    if "base" not in data:
+        return data
+    base = data["base"]
+    if not isinstance(base, str):
+        raise ScenarioError(path, "base", "must be a file name")
+    base_path = (path.parent / base).resolve()
+    if base_path in seen or base_path == path.resolve():
+        raise ScenarioError(path, "base", f"{base} includes itself")
+    try:
+        parent = _resolve_base(_read_toml(base_path), base_path, (*seen, path.resolve()))
+    except ScenarioError as exc:
+        raise ScenarioError(path, "base", str(exc)) from None
+    merged = _merge(parent, {k: v for k, v in data.items() if k != "base"})
+    return merged
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    path = scenario_path(name_or_path)
+    return parse_scenario(_resolve_base(_read_toml(path), path), path)

@@ -65,7 +65,13 @@ def mse_cm2(rec) -> float:
     return float(np.sum((ex * ex + ey * ey) * 1.0e4) / len(rec.t))
 
 
-@pytest.mark.parametrize(("scenario", "controller"), [("I", "pi"), ("I", "flc"), ("II", "flc")])
+KNOWN_PI_II = pytest.mark.xfail(
+    strict=True, reason="known (docs/results.md): the PI's saturated heading term drowns the "
+    "OAC's correction, so the PI hits the moved obstacles of Scenario II")
+
+
+@pytest.mark.parametrize(("scenario", "controller"), [
+    ("I", "pi"), ("I", "flc"), ("II", "flc"), pytest.param("II", "pi", marks=KNOWN_PI_II)])
 def test_no_collision(runs, scenario, controller):
     sc, _, rec = runs(scenario, controller)
     gap = clearance(rec, sc.obstacles)
