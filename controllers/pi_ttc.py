@@ -45,6 +45,7 @@ class PiTtc:
         ("wDt", "rad/s", "right wheel speed command of the TTC (eq. 3)", _ALL),
     )
     Params = PiParams
+    FIXED_STEP = True  # eq. 4 divides by T_s: every step must be T_s
 
     def __init__(self, params: PiParams | None = None) -> None:
         self.params = params if params is not None else PiParams()

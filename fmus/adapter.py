@@ -229,6 +229,8 @@ def make_slave_base(block_class: type, model_name: str, guid: str, description: 
             root = super().to_xml(model_options or {})
             cs = root.find("CoSimulation")
             cs.set("canGetAndSetFMUstate", "true")
+            fixed = getattr(block_class, "FIXED_STEP", False)  # e.g. eq. 4's T_s
+            cs.set("canHandleVariableCommunicationStepSize", "false" if fixed else "true")
             cs.set("canSerializeFMUstate", "true")
             _add_units(root, cs)
             meta = {f.name: f.metadata for f in param_fields}

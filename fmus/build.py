@@ -58,7 +58,8 @@ def build_all(out: Path = DEFAULT_OUT, names: list[str] | None = None, force: bo
     specs = [BY_NAME[n] for n in names] if names else list(FMUS)
     stale = [s.model_name for s in specs if force or not is_up_to_date(s, out)]
     if stale:
-        cmd = [sys.executable, "-m", "fmus.build", "--out", str(out), "--in-process", *stale]
+        cmd = [sys.executable, "-m", "fmus.build", "--out", str(out.resolve()), "--in-process",
+               *stale]
         res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
         if res.returncode != 0:
             raise RuntimeError(f"building {', '.join(stale)} failed:\n{res.stderr.strip()}")

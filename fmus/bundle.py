@@ -2,15 +2,19 @@
 
 pythonfmu runs every FMU in one shared interpreter, so two FMUs that bundle a module
 under the same name would silently run whichever was imported first. Each FMU
-therefore carries `robotfmu_<model>/` (controllers/, plant/, adapter.py) and an entry
+therefore carries `robotfmu_<model>/` (adapter.py and, of controllers/ and plant/, just
+the modules its block imports, found by following its relative imports) and an entry
 script `robotfmu_<model>_slave.py`; the blocks use relative imports only, so the copy
-works under its new name.
+works under its new name. The third-party packages those modules import become the
+FMU's requirements.txt, and only they enter its rebuild hash.
 """
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import shutil
+import sys
 import uuid
 from importlib.metadata import version
 from pathlib import Path
@@ -18,8 +22,8 @@ from pathlib import Path
 from .catalogue import DEFAULT_STEP_SIZE_S, DEFAULT_STOP_TIME_S, FmuSpec
 
 ROOT = Path(__file__).resolve().parent.parent
-SOURCES = ("controllers", "plant")
-REQUIREMENTS = {"VirtualVehicle": ["numpy", "scipy"]}  # default: numpy only
+BUILD_FILES = tuple(ROOT / "fmus" / n for n in ("adapter.py", "bundle.py", "reference.py",
+                                                  "catalogue.py", "build.py"))
 
 # pythonfmu 0.7.0 re-executes an FMU's entry script at every fmi2Instantiate and then
 # drops a reference to the module's globals that it never took (Py_DECREF of the
@@ -50,19 +54,42 @@ def package_name(spec: FmuSpec) -> str:
     return f"robotfmu_{spec.model_name.lower()}"
 
 
-def _source_files() -> list[Path]:
-    files = [ROOT / "fmus" / n for n in ("adapter.py", "bundle.py", "reference.py",
-                                         "catalogue.py")]
-    for pkg in SOURCES:
-        files += sorted(p for p in (ROOT / pkg).rglob("*")
-                        if p.is_file() and "__pycache__" not in p.parts)
-    return files
+def block_files(spec: FmuSpec) -> tuple[list[Path], list[str]]:
+    """The project files an FMU's block needs (its module, what that imports relatively,
+    each package's __init__.py and data files) and the third-party packages imported."""
+    package = spec.module.split(".")[0]
+    pkg_dir = ROOT / package
+    todo, seen, third = [spec.module.split(".", 1)[1]], set(), set()
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        seen.add(name)
+        tree = ast.parse((pkg_dir / f"{name}.py").read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.level == 1:
+                if node.module:
+                    todo.append(node.module)
+                else:
+                    todo += [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                third.add(node.module.split(".")[0])
+            elif isinstance(node, ast.Import):
+                third.update(a.name.split(".")[0] for a in node.names)
+    files = [pkg_dir / "__init__.py", *(pkg_dir / f"{n}.py" for n in sorted(seen))]
+    text = "".join(f.read_text() for f in files)
+    files += sorted(p for p in pkg_dir.iterdir()  # data files the modules name
+                    if p.is_file() and p.suffix != ".py" and p.name in text)
+    stdlib = set(sys.stdlib_module_names) | {"__future__"}
+    optional = {"tomli"}  # the Python 3.10 fallback of tomllib
+    return files, sorted(third - stdlib - optional)
 
 
 def source_hash(spec: FmuSpec) -> str:
-    """Changes whenever anything that goes into this FMU changes."""
+    """Changes whenever anything that goes into this FMU changes, and only then."""
+    files, _ = block_files(spec)
     h = hashlib.sha256(f"{spec}|pythonfmu {version('pythonfmu')}".encode())
-    for f in _source_files():
+    for f in (*BUILD_FILES, *files):
         h.update(str(f.relative_to(ROOT)).encode())
         h.update(f.read_bytes())
     return h.hexdigest()
@@ -76,8 +103,11 @@ def stage(spec: FmuSpec, where: Path, digest: str) -> tuple[Path, list[Path]]:
     doc = f'"""Private copy of the robot stack for {spec.model_name}."""\n'
     (pkg / "__init__.py").write_text(doc)
     shutil.copy2(ROOT / "fmus" / "adapter.py", pkg / "adapter.py")
-    for src in SOURCES:
-        shutil.copytree(ROOT / src, pkg / src, ignore=shutil.ignore_patterns("__pycache__"))
+    files, requirements = block_files(spec)
+    for f in files:
+        dest = pkg / f.relative_to(ROOT)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(f, dest)  # follows the _params.py link: the copy is a file
     script = where / f"{package_name(spec)}_slave.py"
     guid = str(uuid.uuid5(uuid.NAMESPACE_URL, f"robot-fmu-stack/{spec.model_name}/{digest}"))
     script.write_text(ENTRY.format(model=spec.model_name, package=package_name(spec),
@@ -85,7 +115,7 @@ def stage(spec: FmuSpec, where: Path, digest: str) -> tuple[Path, list[Path]]:
                                    description=spec.description, stop=DEFAULT_STOP_TIME_S,
                                    step=DEFAULT_STEP_SIZE_S))
     reqs = where / "requirements.txt"
-    reqs.write_text("\n".join(REQUIREMENTS.get(spec.model_name, ["numpy"])) + "\n")
+    reqs.write_text("".join(f"{r}\n" for r in requirements))
     stamp = where / "build_hash.txt"
     stamp.write_text(digest + "\n")
     return script, [pkg, reqs, stamp]

@@ -1,11 +1,7 @@
 """Plant side of the loop: diff-drive kinematics, wheel saturation, obstacle sensor.
 
 Standard library, numpy and scipy only; relative imports only (see _params.py).
+Import a block from its module (`from plant.diff_drive import DiffDrive`); this package
+imports nothing itself. Modules: diff_drive (eq. 1 and the measurement noise),
+saturation, obstacle_sensor.
 """
-
-from .diff_drive import DiffDrive, DiffDriveParams
-from .obstacle_sensor import ObstacleSensor, SensorParams
-from .saturation import Saturation, SaturationParams
-
-__all__ = ["DiffDrive", "DiffDriveParams", "ObstacleSensor", "SensorParams", "Saturation",
-           "SaturationParams"]

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 from .metrics import Metrics
 from .scenario import Acceptance
@@ -14,13 +14,6 @@ class Check:
     value: float | bool
     bound: float | bool
     passed: bool
-
-    def line(self) -> str:
-        mark = "PASS" if self.passed else "FAIL"
-        if isinstance(self.value, bool):
-            return f"{mark} {self.name}: {self.value} (required {self.bound})"
-        op = ">=" if self.name.startswith("min_") else "<="
-        return f"{mark} {self.name}: {self.value:.4g} (bound {op} {self.bound:.4g})"
 
 
 def check_run(m: Metrics, acc: Acceptance) -> list[Check]:
@@ -35,7 +28,3 @@ def check_run(m: Metrics, acc: Acceptance) -> list[Check]:
     if acc.no_collision:
         checks.append(Check("collision", m.collision, False, not m.collision))
     return checks
-
-
-def as_records(checks: list[Check]) -> list[dict]:
-    return [asdict(c) for c in checks]

@@ -6,8 +6,6 @@ communication points t0 + k*ts from an integer k.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 
 from .graph import feedthrough_order
@@ -19,7 +17,7 @@ def block_feedthrough(block_class: type) -> dict[str, tuple[str, ...]]:
     return {name: tuple(deps) for name, _, _, deps in block_class.OUTPUTS}
 
 
-def simulate(system: System, progress: Callable[[int, int], None] | None = None) -> Recording:
+def simulate(system: System) -> Recording:
     """Run the closed loop from 0 to t_end; returns every output at every t_k."""
     scenario = system.scenario
     comps = {c.name: c for c in system.components}
@@ -58,6 +56,4 @@ def simulate(system: System, progress: Callable[[int, int], None] | None = None)
             for slot, src, src_slot in wiring[n]:
                 u[slot] = outputs[src][src_slot]
             blocks[n].step(tk, scenario.ts, u)
-        if progress is not None:
-            progress(k + 1, n_steps)
     return Recording(t=t, names=names, data=data)

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import ctypes
 import tempfile
-from collections.abc import Callable
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -56,6 +56,7 @@ class _Instance:
     name: str
     fmu: Any  # fmpy FMU2Slave
     md: Any
+    c: Any  # the fmi2Component
     set_real: Any  # raw ctypes fmi2SetReal/GetReal/DoStep: no per-call wrapper cost
     get_real: Any
     do_step: Any
@@ -116,9 +117,8 @@ def _fmu_key(path: Path) -> tuple[str, int, int]:
 
 
 def _raw_functions(fmu: Any) -> tuple[Any, Any, Any]:
-    """fmi2SetReal, fmi2GetReal, fmi2DoStep of the FMU's library, bound to its component;
-    each returns the fmi2Status, which the caller checks."""
-    c = fmu.component
+    """fmi2SetReal, fmi2GetReal, fmi2DoStep of the FMU's library as bare ctypes functions
+    (no per-call wrapper); each returns the fmi2Status, which the caller checks."""
     lib = fmu.dll
     vr_p, real_p = ctypes.POINTER(ctypes.c_uint), ctypes.POINTER(ctypes.c_double)
     fset, fget, fstep = lib.fmi2SetReal, lib.fmi2GetReal, lib.fmi2DoStep
@@ -127,17 +127,7 @@ def _raw_functions(fmu: Any) -> tuple[Any, Any, Any]:
         f.restype = ctypes.c_int
     fstep.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
     fstep.restype = ctypes.c_int
-
-    def set_real(vr: Any, n: int, buf: Any) -> int:
-        return fset(c, vr, n, buf)
-
-    def get_real(vr: Any, n: int, buf: Any) -> int:
-        return fget(c, vr, n, buf)
-
-    def do_step(t: float, h: float) -> int:
-        return fstep(c, t, h, 1)
-
-    return set_real, get_real, do_step
+    return fset, fget, fstep
 
 
 def _variables(md: Any) -> dict[str, Any]:
@@ -169,6 +159,22 @@ def check_structure(structure: SystemStructure, mds: dict[str, Any]) -> None:
             raise StructureError(f"connection {src}.{sv} -> {dst}.{dv}: input already fed by "
                                  f"{seen[(dst, dv)]}")
         seen[(dst, dv)] = f"{src}.{sv}"
+
+
+def check_parameters(structure: SystemStructure, mds: dict[str, Any]) -> None:
+    """Every parameter value names a parameter of its FMU, of the same type."""
+    for comp in structure.components:
+        variables = _variables(mds[comp.name])
+        for name, (kind, _) in comp.parameters.items():
+            var = variables.get(name)
+            if var is None or var.causality != "parameter":
+                known = ", ".join(v.name for v in variables.values()
+                                  if v.causality == "parameter")
+                raise StructureError(f"component {comp.name!r}: no parameter {name!r} "
+                                     f"(parameters: {known})")
+            if kind != var.type:
+                raise StructureError(f"component {comp.name!r}: parameter {name!r} is "
+                                     f"{var.type}, the value given is {kind}")
 
 
 def _feedthrough(md: Any) -> dict[str, tuple[str, ...]]:
@@ -208,6 +214,7 @@ class FmpyMaster:
                 self._unzipped[key] = extract(str(comp.fmu), unzipdir=tempfile.mkdtemp(
                     prefix=f"robot_{comp.fmu.stem}_"))
         check_structure(structure, mds)
+        check_parameters(structure, mds)
         self.mds = mds
         feed = {n: _feedthrough(md) for n, md in mds.items()}
         self.order = feedthrough_order([c.name for c in structure.components],
@@ -233,7 +240,7 @@ class FmpyMaster:
             out_buf = (ctypes.c_double * len(outs))()
             raw = _raw_functions(fmu)
             instances[comp.name] = _Instance(
-                comp.name, fmu, md, *raw, ins, outs,
+                comp.name, fmu, md, fmu.component, *raw, ins, outs,
                 (ctypes.c_uint * len(ins))(*[variables[n].valueReference for n in ins]),
                 (ctypes.c_uint * len(outs))(*[variables[n].valueReference for n in outs]),
                 (ctypes.c_double * len(ins))(), out_buf,
@@ -242,10 +249,8 @@ class FmpyMaster:
 
     def _set_parameters(self, inst: _Instance, values: dict[str, tuple[str, Any]]) -> None:
         variables = _variables(inst.md)
-        for name, (_kind, value) in values.items():
-            var = variables.get(name)
-            if var is None or var.causality != "parameter":
-                raise StructureError(f"component {inst.name!r}: no parameter {name!r}")
+        for name, (_kind, value) in values.items():  # checked by check_parameters
+            var = variables[name]
             vr = [var.valueReference]
             if var.type == "Real":
                 inst.fmu.setReal(vr, [float(value)])
@@ -256,10 +261,12 @@ class FmpyMaster:
             else:
                 inst.fmu.setString(vr, [str(value)])
 
-    def run(self, progress: Callable[[int, int], None] | None = None) -> Recording:
-        """Simulate from start_time to stop_time; every output at every t_k."""
+    def run(self) -> Recording:
+        """Simulate from start_time to stop_time; every output at every t_k. Sets
+        self.timing: seconds spent instantiating/initialising and in the step loop."""
         from fmpy.fmi1 import FMICallException
 
+        t_start = time.perf_counter()
         st = self.structure
         n_steps = round((st.stop_time - st.start_time) / st.step_size)
         h = st.step_size
@@ -284,7 +291,8 @@ class FmpyMaster:
             cols.append((col, col + len(inst.out_names)))
             col += len(inst.out_names)
         jacobi = self.algorithm == "jacobi"
-        current, k = "initialisation", 0
+        current, k, rows = "initialisation", 0, 0
+        t_loop = t_start
         try:
             for inst in order:
                 current = inst.name
@@ -292,6 +300,7 @@ class FmpyMaster:
                 inst.fmu.enterInitializationMode()
                 self._set_parameters(inst, dict(self._params(inst.name)))
                 inst.fmu.exitInitializationMode()
+            t_loop = time.perf_counter()
             for k in range(n_steps + 1):
                 tk = float(t[k])
                 for inst, (a, b) in zip(order, cols):
@@ -301,11 +310,12 @@ class FmpyMaster:
                         buf = inst.in_buf
                         for slot, src_buf, src_slot in wires:
                             buf[slot] = src_buf[src_slot]
-                        if inst.set_real(inst.in_vr, len(inst.in_names), buf) > 1:
+                        if inst.set_real(inst.c, inst.in_vr, len(inst.in_names), buf) > 1:
                             raise _Failed("fmi2SetReal")
-                    if inst.get_real(inst.out_vr, len(inst.out_names), inst.out_buf) > 1:
+                    if inst.get_real(inst.c, inst.out_vr, len(inst.out_names), inst.out_buf) > 1:
                         raise _Failed("fmi2GetReal")
                     data[k, a:b] = inst.out_view
+                rows = k + 1
                 if k == n_steps:
                     break
                 for inst in order:
@@ -315,24 +325,24 @@ class FmpyMaster:
                         buf = inst.in_buf
                         for slot, src_buf, src_slot in wires:
                             buf[slot] = src_buf[src_slot]
-                        if inst.set_real(inst.in_vr, len(inst.in_names), buf) > 1:
+                        if inst.set_real(inst.c, inst.in_vr, len(inst.in_names), buf) > 1:
                             raise _Failed("fmi2SetReal")
                 for inst in order:
                     current = inst.name
-                    status = inst.do_step(tk, h)
+                    status = inst.do_step(inst.c, tk, h, 1)
                     if status > 1:
                         raise _Failed(f"fmi2DoStep returned {_STATUS.get(status, status)}")
-                if progress is not None:
-                    progress(k + 1, n_steps)
         except (FMICallException, StructureError, _Failed) as exc:
             log = "; ".join(insts[current].log[-3:]) if current in insts else ""
             when = f"t = {float(t[k]):.6g} s" if k or current != "initialisation" else \
                 "initialisation"
-            partial = Recording(t, names, data).truncated(k + 1 if k else 0)
+            partial = Recording(t, names, data).truncated(rows)
             raise MasterError(f"FMU {current!r} failed at {when}: {exc}"
                               + (f" | FMU log: {log}" if log else ""), partial) from None
         finally:
             self._free(insts)
+        t_end = time.perf_counter()
+        self.timing = {"setup_s": t_loop - t_start, "loop_s": t_end - t_loop}
         return Recording(t=t, names=names, data=data)
 
     def _params(self, name: str) -> dict[str, tuple[str, Any]]:

@@ -107,9 +107,18 @@ def _run_all(jobs: list[tuple[System, RunOptions]], workers: int) -> list[dict]:
 
 
 def _clean(value):
+    """JSON has no inf/nan: they become null (e.g. the clearance with no obstacles)."""
     if isinstance(value, float) and not math.isfinite(value):
         return None
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_clean(v) for v in value]
     return value
+
+
+def _num(value, fmt: str) -> str:
+    return "n/a" if value is None else format(value, fmt)
 
 
 def _summarise(group: list[dict], opts: RunOptions) -> dict:
@@ -146,7 +155,7 @@ def _summarise(group: list[dict], opts: RunOptions) -> dict:
     if errors:
         rec["error"] = errors[0]["error"]
     rec["checks"] = checks
-    return {k: _clean(v) for k, v in rec.items()}
+    return _clean(rec)
 
 
 def _prepare(args: argparse.Namespace) -> tuple[list[System], RunOptions]:
@@ -183,6 +192,19 @@ def _ensure_fmus(systems: list[System], opts: RunOptions, no_build: bool) -> Non
                                     "(run `python -m fmus.build` or drop --no-build)")
         return
     build_all(opts.fmu_dir, names, verbose=False)
+
+
+def _check_structures(systems: list[System], opts: RunOptions) -> None:
+    """Each distinct system's structure against its FMUs, before anything runs."""
+    from .engines import ssd_for
+    from .master import FmpyMaster
+    from .ssp import read_system_structure
+
+    seen = set()
+    for s in systems:
+        if (s.scenario.name, s.controller) not in seen:
+            seen.add((s.scenario.name, s.controller))
+            FmpyMaster(read_system_structure(ssd_for(s, opts)))
 
 
 def _write_ssp_archives(systems: list[System], opts: RunOptions, out: Path) -> None:
@@ -233,6 +255,7 @@ def main(argv: list[str] | None = None) -> int:
         systems, opts = _prepare(args)
         if opts.engine != "direct":
             _ensure_fmus(systems, opts, args.no_build)
+            _check_structures(systems, opts)
     except (ScenarioError, SettingError, ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -250,6 +273,8 @@ def main(argv: list[str] | None = None) -> int:
     for res in results:
         s = res["system"]
         stem = f"scenario_{s.scenario.name}_{s.controller}_seed{s.seed}"
+        for old in (f"{stem}.csv", f"{stem}_partial.csv"):  # of an earlier run
+            (out / "timeseries" / old).unlink(missing_ok=True)
         if "recording" in res:
             res["recording"].write_csv(out / "timeseries" / f"{stem}.csv")
         else:
@@ -260,7 +285,7 @@ def main(argv: list[str] | None = None) -> int:
         groups.setdefault((s.scenario.name, s.controller), []).append(res)
 
     records = [_summarise(g, opts) for g in groups.values()]
-    (out / "summary.json").write_text(json.dumps(records, indent=2) + "\n")
+    (out / "summary.json").write_text(json.dumps(records, indent=2, allow_nan=False) + "\n")
     from .report import table3_markdown
 
     (out / "table3.md").write_text(table3_markdown(records))
@@ -272,8 +297,9 @@ def main(argv: list[str] | None = None) -> int:
             status = 1
             continue
         print(f"scenario {rec['scenario']} / {rec['controller']} / {seeds}: MSE "
-              f"{rec['mse_cm2']:.1f} cm^2, RMSE {rec['rmse_cm']:.2f} cm, max "
-              f"{rec['max_error_cm']:.1f} cm, clearance {rec['min_clearance_m']:.3f} m "
+              f"{_num(rec['mse_cm2'], '.1f')} cm^2, RMSE {_num(rec['rmse_cm'], '.2f')} cm, max "
+              f"{_num(rec['max_error_cm'], '.1f')} cm, clearance "
+              f"{_num(rec['min_clearance_m'], '.3f')} m "
               f"-> {rec['verdict'].upper()}"
               + (" (a collision this scenario accepts: a known result)"
                  if rec["collision"] and rec["verdict"] == "pass" else ""))

@@ -7,6 +7,7 @@ validated against the SSP schema that fmpy ships and parsed with fmpy's SSD read
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 import zipfile
@@ -101,7 +102,7 @@ def ssd_tree(system: System, fmu_source: dict[str, str]) -> ET.ElementTree:
 def write_ssd(system: System, fmu_dir: Path, path: Path) -> Path:
     """A standalone .ssd whose component sources point (relatively) at fmu_dir."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    rel = Path(_relpath(fmu_dir.resolve(), path.parent.resolve()))
+    rel = Path(os.path.relpath(fmu_dir.resolve(), path.parent.resolve()))
     sources = {c.model_name: (rel / f"{c.model_name}.fmu").as_posix() for c in system.components}
     ssd_tree(system, sources).write(path, encoding="UTF-8", xml_declaration=True)
     return path
@@ -118,10 +119,6 @@ def write_ssp(system: System, fmu_dir: Path, path: Path) -> Path:
         for name in sorted(set(sources)):
             z.write(fmu_dir / f"{name}.fmu", f"resources/{name}.fmu")
     return path
-
-
-def _relpath(target: Path, start: Path) -> str:
-    return os.path.relpath(target, start)
 
 
 def read_system_structure(path: Path) -> SystemStructure:
@@ -164,15 +161,41 @@ def read_system_structure(path: Path) -> SystemStructure:
         components.append(ComponentSpec(el.name, fmu, params))
     connections = tuple((c.startElement, c.startConnector, c.endElement, c.endConnector)
                         for c in system.connections)
+    names = [c.name for c in components]
+    dup = next((n for n in names if names.count(n) > 1), None)
+    if dup is not None:
+        raise SsdError(f"{path}: component name {dup!r} is used twice")
     step = root.find("ssd:System/ssd:Annotations/ssc:Annotation/FixedStepMaster", namespaces=NS)
     experiment = root.find("ssd:DefaultExperiment", namespaces=NS)
     if step is None or experiment is None or experiment.get("stopTime") is None:
         raise SsdError(f"{path}: needs ssd:DefaultExperiment stopTime and the FixedStepMaster "
                        "annotation with stepSize")
+    h = _positive(path, "FixedStepMaster stepSize", step.get("stepSize"))
+    t0 = _number(path, "DefaultExperiment startTime", experiment.get("startTime", "0"))
+    t1 = _number(path, "DefaultExperiment stopTime", experiment.get("stopTime"))
+    n = round((t1 - t0) / h)
+    if n < 1 or abs(t0 + n * h - t1) > 1e-9 * max(1.0, abs(t1)):
+        raise SsdError(f"{path}: DefaultExperiment stopTime {t1!r}: not start + a whole number "
+                       f"(>= 1) of steps {h!r}")
     return SystemStructure(name=root.get("name", path.stem), components=tuple(components),
-                           connections=connections, step_size=float(step.get("stepSize")),
-                           stop_time=float(experiment.get("stopTime")),
-                           start_time=float(experiment.get("startTime", 0.0)))
+                           connections=connections, step_size=h, stop_time=t1, start_time=t0)
+
+
+def _number(path: Path, what: str, text: str | None) -> float:
+    try:
+        value = float(text)
+    except (TypeError, ValueError):
+        raise SsdError(f"{path}: {what} {text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise SsdError(f"{path}: {what} {text!r} is not finite")
+    return value
+
+
+def _positive(path: Path, what: str, text: str | None) -> float:
+    value = _number(path, what, text)
+    if value <= 0.0:
+        raise SsdError(f"{path}: {what} {text!r} must be > 0")
+    return value
 
 
 def _typed(kind: str, value: str, path: Path, comp: str, name: str) -> Any:

@@ -10,8 +10,15 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-from controllers import Combiner, FuzzyTtc, Oac, OutputFilter, PiTtc, VirtualVehicle
-from plant import DiffDrive, ObstacleSensor, Saturation
+from controllers.combiner import Combiner
+from controllers.fuzzy_ttc import FuzzyTtc
+from controllers.oac import Oac
+from controllers.output_filter import OutputFilter
+from controllers.pi_ttc import PiTtc
+from controllers.virtual_vehicle import VirtualVehicle
+from plant.diff_drive import DiffDrive
+from plant.obstacle_sensor import ObstacleSensor
+from plant.saturation import Saturation
 
 from .scenario import CONTROLLERS, Scenario, ScenarioError
 
@@ -162,6 +169,10 @@ def build_system(scenario: Scenario, controller: str, seed: int | None = None,
     # The sensor's body radius follows the plant's unless set explicitly.
     plant_b = values["plant"].get("b", DiffDrive.Params().b)
     values["sensor"].setdefault("b", plant_b)
+    t_s = values["ttc"].get("T_s", scenario.ts)
+    if controller == "pi" and abs(t_s - scenario.ts) > 1e-12 * scenario.ts:
+        raise SettingError("ttc.T_s", f"{t_s!r} s must equal the scenario's step ts = "
+                           f"{scenario.ts!r} s (eq. 4 divides by the sampling time)")
     order = ["vv", "ttc", "sensor", "oac", "cc", "filter", "sat", "plant"]
     components = []
     for name in order:
@@ -190,14 +201,6 @@ def _apply(values: dict[str, dict[str, Any]], settings: dict[str, Any], controll
             raise SettingError(key, f"no parameter '{name}' in block '{comp}' "
                                f"(parameters: {', '.join(fields)})")
         values.setdefault(comp, {})[name] = _convert(key, fields[name], raw)
-
-
-def body_radius(system: System) -> float:
-    return system.component("plant").params.b
-
-
-def wheel_limit(system: System) -> float:
-    return system.component("sat").params.w_max
 
 
 __all__ = ["Component", "System", "SettingError", "build_system", "parse_settings",

@@ -11,17 +11,12 @@ import math
 
 import pytest
 
-from controllers import (
-    CcParams,
-    Combiner,
-    FlcParams,
-    FuzzyTtc,
-    Oac,
-    OacParams,
-    PiParams,
-    PiTtc,
-)
-from plant import ObstacleSensor, Saturation, SaturationParams, SensorParams
+from controllers.combiner import CcParams, Combiner
+from controllers.fuzzy_ttc import FlcParams, FuzzyTtc
+from controllers.oac import Oac, OacParams
+from controllers.pi_ttc import PiParams, PiTtc
+from plant.obstacle_sensor import ObstacleSensor, SensorParams
+from plant.saturation import Saturation, SaturationParams
 
 A_V, A_PHI, TS = 66.68, 9.335, 0.01
 

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from controllers import FilterParams, OutputFilter
+from controllers.output_filter import FilterParams, OutputFilter
 
 TAU = 0.2
 

@@ -225,10 +225,11 @@ def test_nine_fmus_in_one_process_run_their_own_block(fmus):
 
 ISOLATED = r"""
 import importlib.abc, sys
+blocked = {"controllers", "plant", "fmus", "testbench", *sys.argv[3].split(",")} - {""}
 class Block(importlib.abc.MetaPathFinder):
     def find_spec(self, name, path=None, target=None):
-        if name.split(".")[0] in ("controllers", "plant", "fmus", "testbench"):
-            raise ImportError(f"project package {name} must not be importable here")
+        if name.split(".")[0] in blocked:
+            raise ImportError(f"{name} must not be needed here")
 sys.meta_path.insert(0, Block())
 try:
     import controllers  # noqa: F401
@@ -241,17 +242,37 @@ print(repr(float(r[sys.argv[2]][-1])))
 """
 
 
-def test_fmu_copied_to_an_empty_folder_runs_without_the_project(fmus, tmp_path):
+@pytest.mark.parametrize("name", NAMES)
+def test_fmu_copied_to_an_empty_folder_runs_without_the_project(fmus, tmp_path, name):
+    """A separate interpreter where neither this project nor any third-party package that
+    the FMU does not declare can be imported (numpy stays: fmpy itself needs it)."""
     import shutil
 
-    copy = tmp_path / "DiffDrive.fmu"
-    shutil.copy2(fmus["DiffDrive"], copy)
+    copy = tmp_path / f"{name}.fmu"
+    shutil.copy2(fmus[name], copy)
+    with zipfile.ZipFile(copy) as z:
+        declared = z.read("resources/requirements.txt").decode().split()
+    blocked = ",".join(sorted({"scipy"} - set(declared)))
+    output = block_class(BY_NAME[name]).OUTPUTS[0][0]
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    res = subprocess.run([sys.executable, "-c", ISOLATED, str(copy), "x"], cwd=tmp_path,
-                         env=env, capture_output=True, text=True, timeout=120)
+    res = subprocess.run([sys.executable, "-c", ISOLATED, str(copy), output, blocked],
+                         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
-    # wheels at rest: the robot stays at its start x0 = 1.85 m
-    assert float(res.stdout.strip().splitlines()[-1]) == 1.85
+    if name == "DiffDrive":  # wheels at rest: the robot stays at its start x0 = 1.85 m
+        assert float(res.stdout.strip().splitlines()[-1]) == 1.85
+
+
+def test_requirements_list_exactly_the_third_party_imports(fmus):
+    expected = {"VirtualVehicle": ["numpy", "scipy"], "DiffDrive": ["numpy"]}
+    for name in NAMES:
+        with zipfile.ZipFile(fmus[name]) as z:
+            declared = z.read("resources/requirements.txt").decode().split()
+            bundled = [n for n in z.namelist() if n.endswith(".py") and "/robotfmu_" in n]
+        assert declared == expected.get(name, []), name
+        module = BY_NAME[name].module.split(".")[1]
+        assert any(n.endswith(f"/{module}.py") for n in bundled)
+        assert not any(n.endswith("/virtual_vehicle.py") for n in bundled) or \
+            name == "VirtualVehicle"
 
 
 def test_c_host_runs_plant_and_controller(fmus, tmp_path):

@@ -20,8 +20,9 @@ import warnings
 import numpy as np
 import pytest
 
-from controllers import FuzzyTtc, Oac
 from controllers.fuzzy import build_oac_system, build_ttc_system, load_rule_tables
+from controllers.fuzzy_ttc import FuzzyTtc
+from controllers.oac import Oac
 
 os.environ.setdefault("MPLBACKEND", "Agg")  # simpful imports matplotlib.pyplot
 with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from plant import DiffDrive, DiffDriveParams
+from plant.diff_drive import DiffDrive, DiffDriveParams
 
 R_WHEEL, B = 0.06, 0.15  # the paper: r = 6 cm, 2b = 30 cm
 

@@ -181,7 +181,6 @@ def test_fmu_error_mid_run_names_fmu_time_and_log_and_keeps_partial(fmu_dir, tmp
     text = p.read_text()
     text = re.sub(r'(name="sat" type="application/x-fmu-sharedlibrary" source=")[^"]+"',
                   r'\1Flaky.fmu"', text)
-    text = text.replace('<ssv:Parameter name="w_max">', '<ssv:Parameter name="w_max">', 1)
     p.write_text(text)
     with pytest.raises(MasterError) as exc:
         FmpyMaster(read_system_structure(p)).run()
@@ -203,3 +202,26 @@ def test_options_that_do_not_fit_are_refused(fmu_dir):
 
     with pytest.raises(ValueError, match="libcosim runs only its own algorithm"):
         check_options(RunOptions(engine="libcosim", algorithm="gauss-seidel"))
+
+
+@pytest.mark.parametrize(("old", "new", "needle"), [
+    ('stepSize="0.01"', 'stepSize="0"', "stepSize '0' must be > 0"),
+    ('stepSize="0.01"', 'stepSize="abc"', "stepSize 'abc' is not a number"),
+    ('stepSize="0.01"', 'stepSize="-0.01"', "must be > 0"),
+    ('stopTime="1.0"', 'stopTime="1.005"', "not start + a whole number"),
+    ('name="sensor"', 'name="oac"', "component name 'oac' is used twice"),
+])
+def test_bad_experiment_or_names_in_ssd_are_refused(fmu_dir, tmp_path, old, new, needle):
+    from testbench.ssp import SsdError
+
+    p = _edit_ssd(write_ssd(_system(), fmu_dir, tmp_path / "e.ssd"), old, new)
+    with pytest.raises(SsdError) as exc:
+        read_system_structure(p)
+    assert str(exc.value).startswith(str(p)) and needle in str(exc.value)
+
+
+def test_unknown_parameter_is_refused_before_the_run(fmu_dir, tmp_path):
+    p = _edit_ssd(write_ssd(_system(), fmu_dir, tmp_path / "p.ssd"),
+                  '<ssv:Parameter name="K2_max">', '<ssv:Parameter name="K2max">')
+    with pytest.raises(StructureError, match="component 'cc': no parameter 'K2max'"):
+        FmpyMaster(read_system_structure(p))

@@ -147,3 +147,34 @@ def test_malformed_ssd_is_one_line_and_exit_2(tmp_path):
     assert res.returncode == 2
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and str(bad) in lines[0] and "SSP" in lines[0]
+
+
+def test_scenario_without_obstacles_writes_valid_json(tmp_path):
+    f = tmp_path / "empty.toml"
+    f.write_text('base = "' + (ROOT / "testbench" / "scenarios" / "scenario_I.toml").as_posix()
+                 + '"\nname = "empty"\nt_end = 2.0\nobstacles = []\n')
+    res = cli("--scenario", str(f), "--controller", "flc", "--engine", "direct",
+              "--no-figures", "--out", str(tmp_path / "o"), cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    text = (tmp_path / "o" / "summary.json").read_text()
+    assert "Infinity" not in text and "NaN" not in text
+    (r,) = json.loads(text)
+    assert r["min_clearance_m"] is None and r["collision"] is False
+
+
+def test_set_that_contradicts_the_scenario_is_refused(tmp_path):
+    res = cli("--scenario", "I", "--set", "ttc.T_s=0.02", "--out", str(tmp_path), cwd=tmp_path)
+    assert res.returncode == 2
+    assert res.stderr.strip().splitlines() == [
+        "error: --set ttc.T_s: 0.02 s must equal the scenario's step ts = 0.01 s "
+        "(eq. 4 divides by the sampling time)"]
+
+
+def test_build_from_another_folder_writes_where_asked(tmp_path):
+    res = subprocess.run([sys.executable, "-m", "fmus.build", "--out", "here", "Saturation"],
+                         cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "here" / "Saturation.fmu").is_file()
+    again = subprocess.run([sys.executable, "-m", "fmus.build", "--out", "here", "Saturation"],
+                           cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert again.stdout.strip() == f"up to date: {Path('here') / 'Saturation.fmu'}"

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controllers import VehicleParams, VirtualVehicle
+from controllers.virtual_vehicle import VehicleParams, VirtualVehicle
 from testbench.scenario import BUILT_IN, ScenarioError, load_scenario
 
 B = 0.15  # body radius (2b = 0.30 m)
