@@ -37,13 +37,14 @@ def _fmi_call_cost(fmu: Path, n: int = 20000) -> float:
     f.setupExperiment(startTime=0.0)
     f.enterInitializationMode()
     f.exitInitializationMode()
+
     _, get_real, _ = _raw_functions(f)
     outs = [v.valueReference for v in md.modelVariables if v.causality == "output"]
     vr = (ctypes.c_uint * len(outs))(*outs)
     buf = (ctypes.c_double * len(outs))()
     t0 = time.perf_counter()
     for _ in range(n):
-        get_real(vr, len(outs), buf)
+        get_real(f.component, vr, len(outs), buf)
     cost = (time.perf_counter() - t0) / n
     f.terminate()
     f.fmi2FreeInstance(f.component)
@@ -124,10 +125,18 @@ def main(argv: list[str] | None = None) -> int:
     gs, jac = FmpyMaster(structure, "gauss-seidel"), FmpyMaster(structure, "jacobi")
     print(f"scenario {args.scenario} / {args.controller}: {steps} steps, 9 FMUs, best of "
           f"{args.repeat}", flush=True)
+    def loop(master: FmpyMaster) -> float:  # the step loop only, not instantiation
+        best = float("inf")
+        for _ in range(args.repeat):
+            master.run()
+            best = min(best, master.timing["loop_s"])
+        return best
+
     per_step = {
         "direct": _best(lambda: simulate(system), args.repeat) / steps,
-        "fmpy_gauss_seidel": _best(gs.run, args.repeat) / steps,
-        "fmpy_jacobi": _best(jac.run, args.repeat) / steps,
+        "fmpy_gauss_seidel": loop(gs) / steps,
+        "fmpy_jacobi": loop(jac) / steps,
+        # libcosim: the whole run (its initialisation happens inside the first step)
         "libcosim": _best(lambda: run_libcosim_structure(structure), args.repeat) / steps,
     }
     call = _fmi_call_cost(args.fmu_dir / "Saturation.fmu")
