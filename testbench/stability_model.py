@@ -125,6 +125,39 @@ def heading_loop_discrete(p: LoopParams) -> Any:
                  p.T_s)
 
 
+def cross_track_loop_discrete(p: LoopParams) -> Any:
+    """Cross-track (lateral) error loop, the one the along-path model assumes away.
+
+    The same PI acts on the lateral error e_y: it tilts v_z by Kp (e_y + e_yi/Ti) / |v_z| rad,
+    the heading follows through the closed heading loop H(z) = L_h/(1 + L_h), and the robot,
+    at speed r a_v |v_z|, moves sideways by r a_v |v_z| T_s per rad of heading per step.
+    |v_z| cancels: L_y(z) = C(z) H(z) r a_v T_s / (z - 1), the gain r a_v Kp of the
+    along-path loop behind the heading loop's lag (small angles, outside the dead zone)."""
+    ct = _control()
+    h = ct.feedback(heading_loop_discrete(p), 1)
+    return controller_discrete(p) * h * ct.tf([p.g * p.T_s], [1.0, -1.0], p.T_s)
+
+
+def cross_track_record(p: LoopParams) -> dict:
+    """Stability of the cross-track loop at p.Ti and in the P limit (Ti -> infinity)."""
+    loop = cross_track_loop_discrete(p)
+    return {"a_phi": p.a_phi, "ti_s": p.Ti,
+            "max_pole_radius": float(np.max(np.abs(closed_loop_poles(loop)))),
+            "stable": stability_measure(loop) < 0.0,
+            "stable_p_only": stability_measure(cross_track_loop_discrete(p.with_ti(1e6))) < 0.0}
+
+
+
+def cross_track_a_phi_scan(p: LoopParams, n: int = 41) -> dict:
+    """Cross-track loop at p.Ti over a_phi from 1e-3 to 2 max(a_phi, b/r) (log grid)."""
+    hi = 2.0 * max(p.a_phi, p.b / p.r)
+    recs = [cross_track_record(replace(p, a_phi=float(x)))
+            for x in np.geomspace(1e-3, hi, n)]
+    best = min(recs, key=lambda r: r["max_pole_radius"])
+    return {"a_phi_min": 1e-3, "a_phi_max": hi, "n": n,
+            "stable_any": any(r["stable"] for r in recs),
+            "min_pole_radius": best["max_pole_radius"], "at_a_phi": best["a_phi"]}
+
 def closed_loop_state_space(p: LoopParams) -> Any:
     """Closed position loop, inputs (x*, v*), output x, states (x, filter output, e_zi).
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from dataclasses import replace
 from pathlib import Path
 
@@ -122,11 +123,31 @@ def test_discrete_model_equals_direct_simulator() -> None:
 
 
 def test_observed_criterion() -> None:
+    # judged over the 10 s before the reference stops (T_travel = 30 s), not the rest phase
     t = np.arange(0.0, 35.001, 0.01)
-    assert st.judge(t, 0.03 + 0.01 * np.sin(7 * t))["observed_stable"]
-    assert not st.judge(t, 0.9 * np.maximum(t - 20.0, 0.0))["observed_stable"]  # runaway
-    grow = 0.1 * np.exp(0.3 * (t - 35.0)) * (1 + np.sin(10 * t))  # growing, still < 0.5 m
-    assert grow[t >= 30].max() < st.E_MAX_M and not st.judge(t, grow)["observed_stable"]
+    assert st.judge(t, 0.03 + 0.01 * np.sin(7 * t), 30.0)["observed_stable"]
+    assert not st.judge(t, 0.9 * np.maximum(t - 20.0, 0.0), 30.0)["observed_stable"]  # runaway
+    grow = 0.004 * np.exp(0.4 * (t - 20.0)) * (1 + np.sin(10 * t))  # growing, RMS < 0.15 m
+    res = st.judge(t, grow, 30.0)
+    assert res["rms_error_window_m"] < st.E_RMS_MAX_M and not res["observed_stable"]
+    big = st.judge(t, np.where(t < 30.0, 0.2, 0.01), 30.0)  # bounded but too large in motion
+    assert not big["observed_stable"]
+    # an error that is large while moving and small at rest is judged while moving
+    assert not st.judge(t, np.where(t < 30.0, 0.3 + 0.0 * t, 0.02), 30.0)["observed_stable"]
+
+
+def test_cross_track_loop_matches_hand_polynomial() -> None:
+    # L_y = C H g T/(z-1), H = Lh/(1+Lh): char. poly Ti(z-1)^2 D_h + Kp g T N_h (Ti(z-1)+T)
+    for a_phi in (1.0, P.a_phi):
+        p = replace(P, a_phi=a_phi)
+        a, T = p.a, p.T_s
+        n_h = p.heading_gain_per_step * (1 - a)
+        d_h = np.polyadd(np.polymul([1, -1], [1, -a]), [n_h])
+        hand = np.polyadd(np.polymul(p.Ti * np.polymul([1, -1], [1, -1]), d_h),
+                          p.Kp * p.g * T * n_h * np.array([p.Ti, T - p.Ti]))
+        rec = sm.cross_track_record(p)
+        assert rec["max_pole_radius"] == pytest.approx(np.max(np.abs(np.roots(hand))), rel=1e-6)
+        assert not rec["stable"]  # unstable for the clean and the paper's heading gain
 
 
 @pytest.fixture(scope="module")
@@ -159,13 +180,81 @@ def test_cli_writes_json_report_and_plots(cli_out: Path) -> None:
     assert "Routh" in report and "r a_phi / b < 1" in report and "pole_map.png" in report
 
 
-def test_validation_agrees_outside_10pct_band(cli_out: Path) -> None:
+def _disagree(rows: list[dict]) -> list[dict]:
+    return [v for v in rows if not v["within_10pct_of_crit"]
+            and v["predicted_stable"] != v["observed_stable"]]
+
+
+def test_validation_tables_and_engine(cli_out: Path) -> None:
     data = json.loads((cli_out / "stability.json").read_text())
+    assert data["validation_engine"] == "fmpy"
+    # primary: the given (paper's) parameters exactly, a_phi = 9.335
+    assert data["validation_a_phi"] == pytest.approx(P.a_phi)
+    assert all(v["a_phi"] == pytest.approx(P.a_phi) for v in data["validation"])
+    assert "validation_user_a_phi" not in data and "validation_user_a_phi_value" not in data
+    # secondary: the heading gain for which the heading loop alone is linearly stable
+    clean = data["validation_clean_a_phi"]
+    assert clean["a_phi"] == pytest.approx(1.0) and clean["heading_linearly_stable"]
+    assert all(v["a_phi"] == pytest.approx(1.0) for v in clean["validation"])
     crit = data["ti_crit_discrete_s"]
-    checked = [v for v in data["validation"] if abs(v["ti_s"] / crit - 1.0) > 0.10]
-    assert len(checked) >= 6
-    for v in checked:
-        assert v["predicted_stable"] == v["observed_stable"], v
+    for rows in (data["validation"], clean["validation"]):
+        assert len([v for v in rows if abs(v["ti_s"] / crit - 1.0) > 0.10]) >= 6
+        assert all(v["within_10pct_of_crit"] == (abs(v["ti_s"] / crit - 1.0) <= 0.10)
+                   for v in rows)
+    # The requirement: with the given parameters the Ti table agrees with the
+    # prediction for every Ti further than 10 % from Ti_crit.
+    assert not _disagree(data["validation"]), _disagree(data["validation"])
+    # every disagreement (primary T_s table, both secondary tables) is counted in the summary
+    report = (cli_out / "report.md").read_text()
+    summary = report.split("## 1.")[0]
+    for rows in (data["validation"], data["validation_ts"], clean["validation"],
+                 clean["validation_ts"]):
+        bad = _disagree(rows)
+        out = [v for v in rows if not v["within_10pct_of_crit"]]
+        phrase = (f"disagree for {len(bad)} of {len(out)}" if bad else
+                  f"agree for all {len(out)}")
+        assert phrase in summary, phrase
+    assert "with the given parameters" in summary
+    if _disagree(clean["validation"]) or _disagree(clean["validation_ts"]):
+        assert "cross-track loop is unstable for any a_phi" in summary
+
+
+def test_secondary_only_when_the_given_heading_loop_is_unstable() -> None:
+    assert st.clean_a_phi(P) == pytest.approx(1.0)  # paper: r a_phi / b = 3.73 >= 1
+    assert st.clean_a_phi(replace(P, a_phi=2.0)) == 2.0  # already stable: no second block
+    scan = sm.cross_track_a_phi_scan(P)
+    assert not scan["stable_any"] and scan["min_pole_radius"] > 1.0
+    assert scan["a_phi_max"] >= P.a_phi
+
+
+def _summary(argv: list[str], tmp: Path) -> tuple[dict, str]:
+    assert st.main([*argv, "--ts-sweep", "0.01", "0.05", "--no-validation",
+                    "--out", str(tmp)]) == 0
+    data = json.loads((tmp / "stability.json").read_text())
+    return data, (tmp / "report.md").read_text()
+
+
+def test_report_text_follows_the_numbers_at_ts_005(tmp_path: Path) -> None:
+    data, report = _summary(["--ts", "0.05"], tmp_path)
+    assert data["ti_crit_discrete_s"] is None and not data["paper_ti"]["discrete"]["stable"]
+    summary = report.split("## 1.")[0]
+    assert "no Ti stabilises the loop at this T_s" in summary
+    assert "At the paper's Ti = 0.5 s: unstable" in summary and "stable but thin" not in summary
+    assert "Validation:** not run" in summary and data["validation_engine"] is None
+    for bad in (r"no Ti s\b", r"\?", r"none s\b", "stable but thin", "limit cycle"):
+        assert not re.search(bad, report.replace("not a clean limit cycle", "")), bad
+    assert "No Ti stabilises the loop at this T_s" in report.split("## 7.")[1]
+
+
+def test_report_text_follows_the_numbers_with_small_a_phi(tmp_path: Path) -> None:
+    data, report = _summary(["--set", "ttc.a_phi=2"], tmp_path)
+    h = data["heading_loop"]
+    assert h["discrete"]["stable"] and data["validation_a_phi"] == 2.0
+    summary = report.split("## 1.")[0]
+    assert "a_phi = 2 it is **linearly stable at every T_s**" in summary
+    assert "saturation keeps the heading bounded" not in summary
+    assert "stable but thin" in summary  # PM 8.6 deg < 30 deg, the numbers of the paper's Ti
+    assert "?" not in report and "none s" not in report
 
 
 @pytest.mark.parametrize("argv, word", [
