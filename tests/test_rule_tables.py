@@ -191,6 +191,9 @@ def test_every_set_has_a_reason_and_points(raw):
                 n += 1
                 why = spec.get("why")
                 assert isinstance(why, str) and why.strip(), (ctrl, var, name)
+                # a reason, not just the set's label: "label: because ..." of some length
+                label, _, reason = why.partition(":")
+                assert reason and len(reason.split()) >= 5, (ctrl, var, name, why)
                 pts = spec["points"]
                 assert len(pts) >= 2 and all(len(p) == 2 for p in pts)
                 assert all(0.0 <= p[1] <= 1.0 for p in pts)
