@@ -298,3 +298,12 @@ def test_c_host_runs_plant_and_controller(fmus, tmp_path):
                            {vr["wLt"]: 10.0, vr["wDt"]: 12.0, vr["dw"]: 5.0, vr["d_obs"]: 0.225},
                            [vr["wL"], vr["wD"]], workdir=tmp_path / "cc")
     assert rows[-1][1:] == pytest.approx([0.7 * 10 - 0.3 * 5, 0.7 * 12 + 0.3 * 5], abs=1e-12)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_every_output_is_readable_right_after_initialisation(fmus, name):
+    d = Driven(fmus[name])
+    values = d.get_outputs()  # before any input is set or step taken
+    d.free()
+    assert len(values) == len(block_class(BY_NAME[name]).OUTPUTS)
+    assert all(np.isfinite(values)), values
