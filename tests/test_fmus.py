@@ -114,11 +114,12 @@ def test_two_instances_keep_independent_state(fmus):
     b.free()
 
 
-def test_reset_gives_the_outputs_of_a_fresh_instance(fmus):
+@pytest.mark.parametrize("name", NAMES)
+def test_reset_gives_the_outputs_of_a_fresh_instance(fmus, name):
     t = time_grid()[:30]
-    cls = block_class(BY_NAME["DiffDrive"])
+    cls = block_class(BY_NAME[name])
     u = scripted_inputs(cls, t)
-    d = Driven(fmus["DiffDrive"])
+    d = Driven(fmus[name])
     first = d.run(t, u)
     d.fmu.reset()
     d.fmu.setupExperiment(startTime=0.0)
