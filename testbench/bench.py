@@ -123,7 +123,8 @@ def main(argv: list[str] | None = None) -> int:
                                                 args.out / "bench" / "bench.ssd"))
     steps = system.scenario.steps
     gs, jac = FmpyMaster(structure, "gauss-seidel"), FmpyMaster(structure, "jacobi")
-    print(f"scenario {args.scenario} / {args.controller}: {steps} steps, 9 FMUs, best of "
+    print(f"scenario {args.scenario} / {args.controller}: {steps} steps, "
+          f"{len(structure.components)} FMUs, best of "
           f"{args.repeat}", flush=True)
     def loop(master: FmpyMaster) -> float:  # the step loop only, not instantiation
         best = float("inf")
@@ -140,8 +141,9 @@ def main(argv: list[str] | None = None) -> int:
         "libcosim": _best(lambda: run_libcosim_structure(structure), args.repeat) / steps,
     }
     call = _fmi_call_cost(args.fmu_dir / "Saturation.fmu")
-    calls_per_step = 23  # 9 doStep + 9 getReal + 5 setReal (VirtualVehicle has no inputs,
-    # plant and filter get their inputs once, after the pass)
+    # one fmi2GetReal and one fmi2DoStep per FMU, one fmi2SetReal per FMU with inputs
+    fed = {dst for _, _, dst, _ in structure.connections}
+    calls_per_step = 2 * len(structure.components) + len(fed)
     fuzzy = _fuzzy_cost()
     base = per_step["direct"]
     result = {

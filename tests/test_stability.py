@@ -153,7 +153,7 @@ def test_cross_track_loop_matches_hand_polynomial() -> None:
 @pytest.fixture(scope="module")
 def cli_out(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("stability")
-    # the validation runs go through the nine FMUs under the fmpy master (the default)
+    # the validation runs go through the FMUs under the fmpy master (the default)
     assert st.main(["--ts-sweep", "0.01", "0.05", "--validate-ts", "0.01", "0.05",
                     "--seeds", "1", "--fmu-dir", str(built_fmus().popitem()[1].parent),
                     "--out", str(out)]) == 0
