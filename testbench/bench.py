@@ -28,12 +28,14 @@ def _fmi_call_cost(fmu: Path, n: int = 20000) -> float:
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
 
+    from . import pythonfmu_exit
     from .master import _raw_functions
 
     md = read_model_description(str(fmu))
     f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)),
                   modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bench")
     f.instantiate()
+    pythonfmu_exit.guard_loaded()
     f.setupExperiment(startTime=0.0)
     f.enterInitializationMode()
     f.exitInitializationMode()

@@ -54,6 +54,8 @@ from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 from libcosimpy.CosimObserver import CosimObserver
 from libcosimpy.CosimSlave import CosimLocalSlave
 
+from . import pythonfmu_exit
+
 __all__ = ["run_libcosim"]
 
 _NS = 1_000_000_000
@@ -191,6 +193,7 @@ def run_libcosim(
                 v.name.decode(): (int(v.reference), CosimVariableType(v.type))
                 for v in ex.slave_variables(idx)
             }
+        pythonfmu_exit.guard_loaded()  # libcosim loaded them into this process
 
         def lookup(
             comp: str, var: str, role: str, real_only: bool

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from . import pythonfmu_exit
 from .graph import feedthrough_order
 from .recording import Recording
 from .ssp import SystemStructure
@@ -226,25 +227,31 @@ class FmpyMaster:
 
         callbacks = _callbacks()
         instances: dict[str, _Instance] = {}
-        for comp in self.structure.components:
-            md = self.mds[comp.name]
-            log = _LOGS.setdefault(comp.name, [])
-            log.clear()
-            fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipped[_fmu_key(comp.fmu)],
-                            modelIdentifier=md.coSimulation.modelIdentifier,
-                            instanceName=comp.name)
-            fmu.instantiate(callbacks=callbacks, loggingOn=True)  # errors reach the log
-            variables = _variables(md)
-            ins = [v.name for v in md.modelVariables if v.causality == "input"]
-            outs = [v.name for v in md.modelVariables if v.causality == "output"]
-            out_buf = (ctypes.c_double * len(outs))()
-            raw = _raw_functions(fmu)
-            instances[comp.name] = _Instance(
-                comp.name, fmu, md, fmu.component, *raw, ins, outs,
-                (ctypes.c_uint * len(ins))(*[variables[n].valueReference for n in ins]),
-                (ctypes.c_uint * len(outs))(*[variables[n].valueReference for n in outs]),
-                (ctypes.c_double * len(ins))(), out_buf,
-                np.frombuffer(out_buf, dtype=np.float64), log)
+        try:
+            for comp in self.structure.components:
+                md = self.mds[comp.name]
+                log = _LOGS.setdefault(comp.name, [])
+                log.clear()
+                fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipped[_fmu_key(comp.fmu)],
+                                modelIdentifier=md.coSimulation.modelIdentifier,
+                                instanceName=comp.name)
+                fmu.instantiate(callbacks=callbacks, loggingOn=True)  # errors reach the log
+                variables = _variables(md)
+                ins = [v.name for v in md.modelVariables if v.causality == "input"]
+                outs = [v.name for v in md.modelVariables if v.causality == "output"]
+                out_buf = (ctypes.c_double * len(outs))()
+                raw = _raw_functions(fmu)
+                instances[comp.name] = _Instance(
+                    comp.name, fmu, md, fmu.component, *raw, ins, outs,
+                    (ctypes.c_uint * len(ins))(*[variables[n].valueReference for n in ins]),
+                    (ctypes.c_uint * len(outs))(*[variables[n].valueReference for n in outs]),
+                    (ctypes.c_double * len(ins))(), out_buf,
+                    np.frombuffer(out_buf, dtype=np.float64), log)
+        except Exception as exc:  # noqa: BLE001 - fmpy raises plain Exception here
+            self._free(instances)
+            log = "; ".join(_LOGS.get(comp.name, [])[-3:])
+            raise MasterError(f"FMU {comp.name!r} failed at instantiation: {exc}"
+                              + (f" | FMU log: {log}" if log else "")) from None
         return instances
 
     def _set_parameters(self, inst: _Instance, values: dict[str, tuple[str, Any]]) -> None:
@@ -271,6 +278,7 @@ class FmpyMaster:
         n_steps = round((st.stop_time - st.start_time) / st.step_size)
         h = st.step_size
         insts = self._instantiate()
+        pythonfmu_exit.guard_loaded()  # safe exit after pythonfmu FMUs (see there)
         order = [insts[n] for n in self.order]
         names = [f"{i.name}.{o}" for i in order for o in i.out_names]
         data = np.empty((n_steps + 1, len(names)))
@@ -355,7 +363,6 @@ class FmpyMaster:
                 inst.fmu.terminate()
             except Exception:  # noqa: BLE001 - already failed FMUs may refuse
                 pass
-            # fmi2FreeInstance only: pythonfmu's library must never be unloaded (its
-            # exit-time cleanup then touches freed memory), so it stays loaded and is
-            # reused by later runs from the same extracted folder.
+            # fmi2FreeInstance only: the library stays loaded and is reused by later runs
+            # from the same extracted folder (exit safety: testbench.pythonfmu_exit)
             inst.fmu.fmi2FreeInstance(inst.fmu.component)

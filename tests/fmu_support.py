@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from testbench import pythonfmu_exit
+
 ROOT = Path(__file__).resolve().parent.parent
 TEST_FMU_DIR = ROOT / "build" / "test-fmus"
 
@@ -37,6 +39,7 @@ class Driven:
                              modelIdentifier=self.md.coSimulation.modelIdentifier,
                              instanceName=name)
         self.fmu.instantiate(loggingOn=logging)
+        pythonfmu_exit.guard_loaded()
         self.fmu.setupExperiment(startTime=0.0)
         self.fmu.enterInitializationMode()
         for key, value in (params or {}).items():
