@@ -100,7 +100,7 @@ def _callbacks() -> Any:
 
     def logger(env: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
         name = (instance or b"").decode(errors="replace")
-        text = (message or b"").decode(errors="replace")
+        text = " ".join((message or b"").decode(errors="replace").split())  # one line
         _LOGS.setdefault(name, []).append(f"[{_STATUS.get(status, status)}] {text}")
 
     cb = fmi2CallbackFunctions()
@@ -178,6 +178,21 @@ def check_parameters(structure: SystemStructure, mds: dict[str, Any]) -> None:
                                      f"{var.type}, the value given is {kind}")
 
 
+def _check_binary(name: str, fmu: Path, unzipped: str, md: Any) -> None:
+    """The FMU carries a co-simulation binary for this platform (else: bad input)."""
+    from fmpy import platform, sharedLibraryExtension
+
+    if md.coSimulation is None:
+        raise StructureError(f"component {name!r}: {fmu} has no co-simulation interface")
+    lib = (Path(unzipped) / "binaries" / platform
+           / (md.coSimulation.modelIdentifier + sharedLibraryExtension))
+    if not lib.is_file():
+        found = sorted(p.name for p in (Path(unzipped) / "binaries").glob("*")) or ["none"]
+        raise StructureError(f"component {name!r}: {fmu} has no binary for {platform} "
+                             f"(binaries/{platform}/{lib.name}; platforms in it: "
+                             f"{', '.join(found)})")
+
+
 def _feedthrough(md: Any) -> dict[str, tuple[str, ...]]:
     """output name -> names of the inputs it depends on directly (ModelStructure)."""
     inputs = {v.name for v in md.modelVariables if v.causality == "input"}
@@ -214,6 +229,7 @@ class FmpyMaster:
             if key not in self._unzipped:
                 self._unzipped[key] = extract(str(comp.fmu), unzipdir=tempfile.mkdtemp(
                     prefix=f"robot_{comp.fmu.stem}_"))
+            _check_binary(comp.name, comp.fmu, self._unzipped[key], mds[comp.name])
         check_structure(structure, mds)
         check_parameters(structure, mds)
         self.mds = mds
@@ -252,6 +268,8 @@ class FmpyMaster:
             log = "; ".join(_LOGS.get(comp.name, [])[-3:])
             raise MasterError(f"FMU {comp.name!r} failed at instantiation: {exc}"
                               + (f" | FMU log: {log}" if log else "")) from None
+        finally:
+            pythonfmu_exit.guard_loaded()  # a safe exit after pythonfmu FMUs (see there)
         return instances
 
     def _set_parameters(self, inst: _Instance, values: dict[str, tuple[str, Any]]) -> None:
@@ -278,7 +296,6 @@ class FmpyMaster:
         n_steps = round((st.stop_time - st.start_time) / st.step_size)
         h = st.step_size
         insts = self._instantiate()
-        pythonfmu_exit.guard_loaded()  # safe exit after pythonfmu FMUs (see there)
         order = [insts[n] for n in self.order]
         names = [f"{i.name}.{o}" for i in order for o in i.out_names]
         data = np.empty((n_steps + 1, len(names)))

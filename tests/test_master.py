@@ -7,6 +7,7 @@ import re
 import shutil
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -195,6 +196,47 @@ def test_fmu_error_mid_run_names_fmu_time_and_log_and_keeps_partial(fmu_dir, tmp
     assert res.stderr.splitlines()[0].startswith("error: ") and "t = 0.5 s" in res.stderr
     partial = np.loadtxt(tmp_path / "out" / "flaky_partial.csv", delimiter=",", skiprows=1)
     assert partial.shape[0] == 51
+
+
+def test_fmu_without_a_binary_for_this_platform_is_refused_in_one_line(fmu_dir, tmp_path):
+    """An FMU without a binary for this platform (as one built elsewhere would be)."""
+    with zipfile.ZipFile(fmu_dir / "Saturation.fmu") as src, \
+            zipfile.ZipFile(tmp_path / "Broken.fmu", "w") as out:
+        for item in src.infolist():
+            if not item.filename.startswith("binaries/linux64/"):
+                out.writestr(item, src.read(item))
+    p = write_ssd(_system(), fmu_dir, tmp_path / "broken.ssd")
+    text = re.sub(r'(name="sat" type="application/x-fmu-sharedlibrary" source=")[^"]+"',
+                  r'\1Broken.fmu"', p.read_text())
+    p.write_text(text)
+    needle = r"component 'sat': .*Broken.fmu has no binary for linux64 .*platforms in it: win64"
+    with pytest.raises(StructureError, match=needle):
+        FmpyMaster(read_system_structure(p))  # refused before anything is instantiated
+    res = subprocess.run([sys.executable, "-m", "testbench.run", "--ssd", str(p), "--out",
+                          str(tmp_path / "out")], capture_output=True, text=True, cwd=ROOT)
+    assert res.returncode == 2 and "Traceback" not in res.stderr  # bad input
+    assert len(res.stderr.splitlines()) == 1 and re.match("error: " + needle, res.stderr)
+
+
+def test_fmu_whose_instantiation_fails_is_named_with_its_log(fmu_dir, tmp_path):
+    """fmi2Instantiate returns NULL (the slave's constructor raises): one line, exit 1."""
+    boom = b"\n\ndef _boom(self, **kw):\n    raise RuntimeError('no licence')\n\n\n" \
+           b"Saturation.__init__ = _boom\n"
+    with zipfile.ZipFile(fmu_dir / "Saturation.fmu") as src, \
+            zipfile.ZipFile(tmp_path / "NoLicence.fmu", "w") as out:
+        for item in src.infolist():
+            data = src.read(item)
+            out.writestr(item, data + boom if item.filename.endswith("_slave.py") else data)
+    p = write_ssd(_system(), fmu_dir, tmp_path / "nolicence.ssd")
+    p.write_text(re.sub(r'(name="sat" type="application/x-fmu-sharedlibrary" source=")[^"]+"',
+                        r'\1NoLicence.fmu"', p.read_text()))
+    needle = r"FMU 'sat' failed at instantiation: .*FMU log: .*no licence"
+    # a fresh process: this one may have imported Saturation's entry module already
+    res = subprocess.run([sys.executable, "-m", "testbench.run", "--ssd", str(p), "--out",
+                          str(tmp_path / "out")], capture_output=True, text=True, cwd=ROOT)
+    assert res.returncode == 1 and "Traceback" not in res.stderr
+    assert len(res.stderr.splitlines()) == 1 and res.stderr.startswith("error: ")
+    assert re.search(needle, res.stderr)
 
 
 def test_options_that_do_not_fit_are_refused(fmu_dir):
