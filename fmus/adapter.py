@@ -15,9 +15,14 @@ and therefore imports nothing from this project.
 
 from __future__ import annotations
 
+import atexit
 import copy
+import ctypes
 import dataclasses
+import glob
 import math
+import os
+import sys
 from typing import Any
 from xml.etree.ElementTree import Element, SubElement
 
@@ -32,6 +37,32 @@ UNITS = {
     "rad/s": {"rad": 1, "s": -1}, "1/s": {"s": -1}, "rad/m": {"rad": 1, "m": -1},
 }
 _TYPES = {float: Real, int: Integer, str: String, bool: Boolean}
+_EXIT_GUARDED: set[str] = set()
+
+
+def guard_pythonfmu_exit(resources: str | None) -> None:
+    """pythonfmu 0.7.0's binary writes into freed memory at process exit: exit() runs the
+    C++ destructor of its global shared_ptr<PyState> first and its ELF destructor
+    (finalizePythonInterpreter) after it, which decrements the freed use count; the
+    process then aborts now and then (details: testbench/pythonfmu_exit.py). Calling the
+    binary's finalizePythonInterpreter at interpreter exit empties the global while that
+    is safe. Per instance, as each extraction of an FMU is its own library. Only in a
+    Python host (sys.orig_argv is empty where pythonfmu itself started Python, and there
+    the call would re-enter its shutdown) and only on Linux."""
+    if not (resources and sys.platform.startswith("linux") and getattr(sys, "orig_argv", [])):
+        return
+    fmu_dir = os.path.dirname(os.path.abspath(resources))
+    for path in glob.glob(os.path.join(fmu_dir, "binaries", "linux64", "*.so")):
+        if path in _EXIT_GUARDED:
+            continue
+        try:  # RTLD_NOLOAD: the library the host loaded; the handle keeps it mapped
+            release = ctypes.CDLL(path, mode=os.RTLD_NOLOAD | os.RTLD_LAZY)
+            release = release.finalizePythonInterpreter
+        except (OSError, AttributeError):
+            continue
+        release.argtypes, release.restype = [], None
+        atexit.register(release)
+        _EXIT_GUARDED.add(path)
 
 
 def make_slave_base(block_class: type, model_name: str, guid: str, description: str,
@@ -45,6 +76,7 @@ def make_slave_base(block_class: type, model_name: str, guid: str, description: 
     class BlockSlave(_PythonFmuSlave):
         def __init__(self, **kwargs: Any) -> None:
             super().__init__(**kwargs)
+            guard_pythonfmu_exit(kwargs.get("resources"))
             self.modelName = model_name
             self.description = description
             self.guid = guid

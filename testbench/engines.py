@@ -75,23 +75,23 @@ def run_system(system: System, opts: RunOptions) -> Recording:
 
 def run_libcosim_structure(structure: SystemStructure) -> Recording:
     """The SSP structure under libcosim; every output recorded, named like the master's."""
-    from fmpy import read_model_description
-
     from .libcosim_engine import run_libcosim
+    from .master import validate_structure
 
+    mds = validate_structure(structure)  # the same checks before the run as the master's
     fmus = {c.name: str(c.fmu) for c in structure.components}
     params = {(c.name, p): value for c in structure.components
               for p, (_, value) in c.parameters.items()}
     record = []
     for c in structure.components:
-        md = read_model_description(str(c.fmu))
-        record += [(c.name, v.name) for v in md.modelVariables if v.causality == "output"]
+        record += [(c.name, v.name) for v in mds[c.name].modelVariables
+                   if v.causality == "output"]
     n = round((structure.stop_time - structure.start_time) / structure.step_size)
     try:
         t, values = run_libcosim(fmus, params, list(structure.connections), structure.step_size,
                                  n, record, structure.start_time)
     except RuntimeError as exc:
-        raise EngineError(f"libcosim: {exc}") from None
+        raise EngineError("libcosim: " + " ".join(str(exc).split())) from None  # one line
     import numpy as np
 
     names = [f"{c}.{v}" for c, v in record]

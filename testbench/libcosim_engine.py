@@ -193,7 +193,6 @@ def run_libcosim(
                 v.name.decode(): (int(v.reference), CosimVariableType(v.type))
                 for v in ex.slave_variables(idx)
             }
-        pythonfmu_exit.guard_loaded()  # libcosim loaded them into this process
 
         def lookup(
             comp: str, var: str, role: str, real_only: bool
@@ -242,6 +241,7 @@ def run_libcosim(
             out[(comp, var)] = vals
         return start_time + step_size * np.arange(n_steps + 1), out
     finally:
+        pythonfmu_exit.guard_loaded()  # libcosim loaded them into this process
         # Destroy the execution (which frees the FMU instances) before observer and slave handles.
         del ex
         del observer

@@ -21,6 +21,7 @@ from __future__ import annotations
 import ctypes
 import tempfile
 import time
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -178,19 +179,40 @@ def check_parameters(structure: SystemStructure, mds: dict[str, Any]) -> None:
                                      f"{var.type}, the value given is {kind}")
 
 
-def _check_binary(name: str, fmu: Path, unzipped: str, md: Any) -> None:
+def _check_binary(name: str, fmu: Path, md: Any) -> None:
     """The FMU carries a co-simulation binary for this platform (else: bad input)."""
     from fmpy import platform, sharedLibraryExtension
 
     if md.coSimulation is None:
         raise StructureError(f"component {name!r}: {fmu} has no co-simulation interface")
-    lib = (Path(unzipped) / "binaries" / platform
-           / (md.coSimulation.modelIdentifier + sharedLibraryExtension))
-    if not lib.is_file():
-        found = sorted(p.name for p in (Path(unzipped) / "binaries").glob("*")) or ["none"]
+    lib = f"binaries/{platform}/{md.coSimulation.modelIdentifier}{sharedLibraryExtension}"
+    with zipfile.ZipFile(fmu) as z:
+        names = z.namelist()
+    if lib not in names:
+        found = sorted({n.split("/")[1] for n in names
+                        if n.startswith("binaries/") and n.count("/") > 1}) or ["none"]
         raise StructureError(f"component {name!r}: {fmu} has no binary for {platform} "
-                             f"(binaries/{platform}/{lib.name}; platforms in it: "
-                             f"{', '.join(found)})")
+                             f"({lib}; platforms in it: {', '.join(found)})")
+
+
+def validate_structure(structure: SystemStructure) -> dict[str, Any]:
+    """Model description of every component, once the FMUs, their binaries, connections
+    and parameters have been checked against each other (StructureError otherwise)."""
+    from fmpy import read_model_description
+
+    mds = {}
+    for comp in structure.components:
+        if not comp.fmu.is_file():
+            raise StructureError(f"component {comp.name!r}: FMU {comp.fmu} not found "
+                                 "(build it with `python -m fmus.build`)")
+        try:
+            mds[comp.name] = read_model_description(str(comp.fmu))
+        except Exception as exc:  # noqa: BLE001 - fmpy raises several kinds
+            raise StructureError(f"component {comp.name!r}: {comp.fmu}: {exc}") from None
+        _check_binary(comp.name, comp.fmu, mds[comp.name])
+    check_structure(structure, mds)
+    check_parameters(structure, mds)
+    return mds
 
 
 def _feedthrough(md: Any) -> dict[str, tuple[str, ...]]:
@@ -210,67 +232,62 @@ class FmpyMaster:
     """Instantiate a system structure's FMUs and step them; see the module docstring."""
 
     def __init__(self, structure: SystemStructure, algorithm: str = "gauss-seidel") -> None:
-        from fmpy import extract, read_model_description
+        from fmpy import extract
 
         if algorithm not in ALGORITHMS:
             raise ValueError(f"algorithm {algorithm!r}: choose one of {', '.join(ALGORITHMS)}")
         self.structure, self.algorithm = structure, algorithm
+        self.mds = mds = validate_structure(structure)
         self._unzipped = _EXTRACTED
-        mds = {}
         for comp in structure.components:
-            if not comp.fmu.is_file():
-                raise StructureError(f"component {comp.name!r}: FMU {comp.fmu} not found "
-                                     "(build it with `python -m fmus.build`)")
-            try:
-                mds[comp.name] = read_model_description(str(comp.fmu))
-            except Exception as exc:  # noqa: BLE001 - fmpy raises several kinds
-                raise StructureError(f"component {comp.name!r}: {comp.fmu}: {exc}") from None
             key = _fmu_key(comp.fmu)
             if key not in self._unzipped:
                 self._unzipped[key] = extract(str(comp.fmu), unzipdir=tempfile.mkdtemp(
                     prefix=f"robot_{comp.fmu.stem}_"))
-            _check_binary(comp.name, comp.fmu, self._unzipped[key], mds[comp.name])
-        check_structure(structure, mds)
-        check_parameters(structure, mds)
-        self.mds = mds
         feed = {n: _feedthrough(md) for n, md in mds.items()}
         self.order = feedthrough_order([c.name for c in structure.components],
                                        structure.connections, feed)
 
     # ------------------------------------------------------------------------------
     def _instantiate(self) -> dict[str, _Instance]:
-        from fmpy.fmi2 import FMU2Slave
-
         callbacks = _callbacks()
         instances: dict[str, _Instance] = {}
         try:
             for comp in self.structure.components:
-                md = self.mds[comp.name]
-                log = _LOGS.setdefault(comp.name, [])
-                log.clear()
-                fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipped[_fmu_key(comp.fmu)],
-                                modelIdentifier=md.coSimulation.modelIdentifier,
-                                instanceName=comp.name)
-                fmu.instantiate(callbacks=callbacks, loggingOn=True)  # errors reach the log
-                variables = _variables(md)
-                ins = [v.name for v in md.modelVariables if v.causality == "input"]
-                outs = [v.name for v in md.modelVariables if v.causality == "output"]
-                out_buf = (ctypes.c_double * len(outs))()
-                raw = _raw_functions(fmu)
-                instances[comp.name] = _Instance(
-                    comp.name, fmu, md, fmu.component, *raw, ins, outs,
-                    (ctypes.c_uint * len(ins))(*[variables[n].valueReference for n in ins]),
-                    (ctypes.c_uint * len(outs))(*[variables[n].valueReference for n in outs]),
-                    (ctypes.c_double * len(ins))(), out_buf,
-                    np.frombuffer(out_buf, dtype=np.float64), log)
-        except Exception as exc:  # noqa: BLE001 - fmpy raises plain Exception here
-            self._free(instances)
-            log = "; ".join(_LOGS.get(comp.name, [])[-3:])
-            raise MasterError(f"FMU {comp.name!r} failed at instantiation: {exc}"
-                              + (f" | FMU log: {log}" if log else "")) from None
+                try:
+                    instances[comp.name] = self._instantiate_one(comp.name, comp.fmu, callbacks)
+                except Exception as exc:  # noqa: BLE001 - fmpy raises plain Exception here
+                    self._free(instances)
+                    log = "; ".join(_LOGS.get(comp.name, [])[-3:])
+                    raise MasterError(f"FMU {comp.name!r} failed at instantiation: {exc}"
+                                      + (f" | FMU log: {log}" if log else "")) from None
         finally:
             pythonfmu_exit.guard_loaded()  # a safe exit after pythonfmu FMUs (see there)
         return instances
+
+    def _instantiate_one(self, name: str, fmu_path: Path, callbacks: Any) -> _Instance:
+        from fmpy.fmi2 import FMU2Slave
+
+        md = self.mds[name]
+        log = _LOGS.setdefault(name, [])
+        log.clear()
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzipped[_fmu_key(fmu_path)],
+                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        fmu.instantiate(callbacks=callbacks, loggingOn=True)  # errors reach the log
+        try:
+            variables = _variables(md)
+            ins = [v.name for v in md.modelVariables if v.causality == "input"]
+            outs = [v.name for v in md.modelVariables if v.causality == "output"]
+            out_buf = (ctypes.c_double * len(outs))()
+            return _Instance(
+                name, fmu, md, fmu.component, *_raw_functions(fmu), ins, outs,
+                (ctypes.c_uint * len(ins))(*[variables[n].valueReference for n in ins]),
+                (ctypes.c_uint * len(outs))(*[variables[n].valueReference for n in outs]),
+                (ctypes.c_double * len(ins))(), out_buf,
+                np.frombuffer(out_buf, dtype=np.float64), log)
+        except Exception:
+            fmu.fmi2FreeInstance(fmu.component)
+            raise
 
     def _set_parameters(self, inst: _Instance, values: dict[str, tuple[str, Any]]) -> None:
         variables = _variables(inst.md)

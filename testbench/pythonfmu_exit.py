@@ -2,27 +2,29 @@
 
 pythonfmu 0.7.0's binary keeps its interpreter helper in a global
 ``std::shared_ptr<PyState>`` and also resets it from an ELF destructor
-(``onLibraryUnload`` -> ``finalizePythonInterpreter``). On dlclose that order is fine.
-At process exit it is not: ``exit()`` first runs the shared_ptr's C++ destructor, which
-frees the control block, then ``_dl_fini`` runs the ELF destructor, which decrements the
-use count inside the freed block. The write lands on glibc's free-list links and the
-process aborts in a later ``free`` ("corrupted double-linked list", exit 134), at random
-(seen in 1 of 15 to 30 runs), after all its results are written. valgrind names it:
-"Invalid read ... in finalizePythonInterpreter ... inside a block of size 128 free'd".
-The library is never really unloaded before exit: dlclose leaves it mapped.
+(``onLibraryUnload`` -> ``finalizePythonInterpreter``). On a dlclose that really unloads
+the library the order is fine. At process exit it is not: ``exit()`` first runs the
+shared_ptr's C++ destructor, which frees the control block, then ``_dl_fini`` runs the
+ELF destructor, which decrements the use count inside the freed block. The write lands on
+glibc's free-list links and the process aborts in a later ``free`` ("corrupted
+double-linked list", exit 134), at random (1 in 10 to 30 runs here), after all its
+results are written. valgrind names it: "Invalid read ... in finalizePythonInterpreter
+... inside a block of size 128 free'd". The first pythonfmu library of a process is
+never unloaded (its STB_GNU_UNIQUE symbols pin it), so dlclose does not avoid it.
 
 The cure is to call the exported ``finalizePythonInterpreter`` while Python is still
 running: it empties the global while its control block is alive, and both exit-time
 destructors then find it empty. Instances still alive keep their own reference to the
 PyState. Our importers call `guard_loaded` once their FMUs are loaded (fmpy, libcosim):
-it takes a handle to every FMU library mapped at that moment, which also keeps it mapped
-after a dlclose (its files may be gone by exit), and calls the function for each at
-interpreter exit. This covers pythonfmu FMUs that are not ours; our own FMUs guard
-themselves in any Python host (``fmus/bundle.py``, PYTHONFMU_EXIT_GUARD).
+it takes a handle to every FMU library mapped at that moment, which keeps it mapped so
+that the call at exit is valid, and makes the call for each at interpreter exit. This
+covers pythonfmu FMUs that are not ours; our own FMUs guard themselves in any Python host
+(``fmus/adapter.py``, ``guard_pythonfmu_exit``).
 """
 
 from __future__ import annotations
 
+import _ctypes
 import atexit
 import ctypes
 import os
@@ -31,6 +33,7 @@ from typing import Any
 
 RELEASE_SYMBOL = "finalizePythonInterpreter"
 _HELD: dict[str, Any] = {}  # library path -> its finalizePythonInterpreter
+_NOT_PYTHONFMU: set[str] = set()  # FMU libraries from other exporters, not asked again
 _REGISTERED: list[bool] = []
 
 
@@ -41,7 +44,7 @@ def loaded_fmu_libraries() -> list[str]:
             fields = [line.split(None, 5) for line in maps]  # address perms ... pathname
     except OSError:
         return []
-    paths = {f[5].strip() for f in fields if len(f) == 6}
+    paths = {f[5].strip().removesuffix(" (deleted)") for f in fields if len(f) == 6}
     return sorted(p for p in paths
                   if p.endswith(".so") and os.sep + "binaries" + os.sep in p)
 
@@ -53,12 +56,17 @@ def guard_loaded() -> list[str]:
         return []
     new = []
     for path in loaded_fmu_libraries():
-        if path in _HELD:
+        if path in _HELD or path in _NOT_PYTHONFMU:
             continue
-        try:  # RTLD_NOLOAD: a handle to the mapped library, never a fresh load
-            release = getattr(ctypes.CDLL(path, mode=os.RTLD_NOLOAD | os.RTLD_LAZY),
-                              RELEASE_SYMBOL)
-        except (OSError, AttributeError):
+        try:  # RTLD_NOLOAD: a handle to the mapped library (by name), never a fresh load
+            lib = ctypes.CDLL(path, mode=os.RTLD_NOLOAD | os.RTLD_LAZY)
+        except OSError:
+            continue
+        try:
+            release = getattr(lib, RELEASE_SYMBOL)
+        except AttributeError:
+            _NOT_PYTHONFMU.add(path)
+            _ctypes.dlclose(lib._handle)  # give back the reference NOLOAD took
             continue
         release.argtypes, release.restype = [], None
         _HELD[path] = release

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fmus.bundle import PYTHONFMU_WORKAROUNDS
+from fmus.bundle import PYTHONFMU_KEEPALIVE
 
 _spec = importlib.util.spec_from_file_location(
     "fmu_c_host", Path(__file__).parent / "c_host" / "host.py"
@@ -58,7 +58,7 @@ U, GAIN, X, Y, NUMPY_OK = 0, 1, 2, 3, 4  # value references in registration orde
 def fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("chost_fmu")
     script = d / "CHostIntegrator.py"
-    script.write_text(PYTHONFMU_WORKAROUNDS + FMU_SOURCE)
+    script.write_text(PYTHONFMU_KEEPALIVE + FMU_SOURCE)
     subprocess.run(
         [sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d", str(d)],
         check=True,

@@ -3,8 +3,8 @@
 The bug writes into freed memory at process exit and aborts only now and then, so a
 rerun loop would be a flaky test. valgrind sees every such write deterministically: each
 case runs a short script under valgrind and looks for an error whose stack is in the
-binary's ``finalizePythonInterpreter``. The control case (the same FMU with the guard cut
-out of its entry script) shows that the check finds the bug when it is there.
+binary's ``finalizePythonInterpreter``. The control case (the same FMU with the guard's call cut
+out of its adapter) shows that the check finds the bug when it is there.
 """
 
 from __future__ import annotations
@@ -19,8 +19,6 @@ from pathlib import Path
 
 import pytest
 
-from fmus.bundle import PYTHONFMU_EXIT_GUARD
-
 from .fmu_support import ROOT, built_fmus
 
 LIBCOSIM = """
@@ -29,25 +27,46 @@ from testbench.libcosim_engine import run_libcosim
 t, v = run_libcosim({"s": sys.argv[1]}, {}, [], 0.01, 5, [("s", "wL_s")])
 print("rows", len(t))
 """
+TWO_EXTRACTIONS = """
+import sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+md = read_model_description(sys.argv[1])
+for i in range(2):  # two libraries of one FMU, both kept loaded, as a host may do
+    f = FMU2Slave(guid=md.guid, unzipDirectory=extract(sys.argv[1]),
+                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName=f"i{i}")
+    f.instantiate()
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    f.exitInitializationMode()
+    f.doStep(0.0, 0.01)
+    f.terminate()
+    f.fmi2FreeInstance(f.component)
+print("rows", 6)
+"""
 SIMULATE = """
 import sys
 from fmpy import simulate_fmu
-{setup}
 rows = simulate_fmu(sys.argv[1], stop_time=0.05, step_size=0.01)
 print("rows", len(rows))
 """
 
 
+GUARD_CALL = 'guard_pythonfmu_exit(kwargs.get("resources"))'
+
+
 def _without_guard(fmu: Path, dest: Path) -> Path:
-    """The same FMU, its entry script without PYTHONFMU_EXIT_GUARD."""
+    """The same FMU, its adapter no longer calling guard_pythonfmu_exit."""
+    cut = 0
     with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as out:
         for item in src.infolist():
             data = src.read(item)
-            if re.fullmatch(r"resources/[^/]+_slave\.py", item.filename):
+            if item.filename.endswith("/adapter.py"):
                 text = data.decode()
-                assert PYTHONFMU_EXIT_GUARD in text
-                data = text.replace(PYTHONFMU_EXIT_GUARD, "").encode()
+                cut += text.count(GUARD_CALL)
+                data = text.replace(GUARD_CALL, "None").encode()
             out.writestr(item, data)
+    assert cut == 1
     return dest
 
 
@@ -74,9 +93,11 @@ def test_fmu_exits_cleanly_in_plain_fmpy_and_the_check_sees_the_bug(tmp_path):
     bare = _without_guard(ours, tmp_path / "Saturation.fmu")
     cases = {
         # our FMU, in a Python host that knows nothing of the bug
-        "guarded": (SIMULATE.format(setup=""), ours),
+        "guarded": (SIMULATE, ours),
+        # the same FMU extracted twice into one process: each library guarded
+        "twice": (TWO_EXTRACTIONS, ours),
         # control: without the guard the write into freed memory must be seen
-        "bare": (SIMULATE.format(setup=""), bare),
+        "bare": (SIMULATE, bare),
         # a guard-less pythonfmu FMU loaded by our libcosim engine: its guard covers it
         "swept": (LIBCOSIM, bare),
     }
@@ -87,7 +108,7 @@ def test_fmu_exits_cleanly_in_plain_fmpy_and_the_check_sees_the_bug(tmp_path):
         assert proc.returncode == 0 and "rows 6" in out, (name, out)
         found[name] = _exit_errors(tmp_path / f"{name}.valgrind")
     assert found["bare"] >= 1, found
-    assert found["guarded"] == 0 and found["swept"] == 0, found
+    assert found["guarded"] == found["twice"] == found["swept"] == 0, found
 
 
 def test_guard_holds_exactly_the_loaded_fmu_libraries(tmp_path):

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fmus.bundle import PYTHONFMU_WORKAROUNDS
+from fmus.bundle import PYTHONFMU_KEEPALIVE
 
 try:
     from testbench.libcosim_engine import run_libcosim
@@ -98,7 +98,7 @@ def fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
     out = {}
     for name, src in SOURCES.items():
         script = d / f"{name}.py"
-        script.write_text(PYTHONFMU_WORKAROUNDS + textwrap.dedent(src))
+        script.write_text(PYTHONFMU_KEEPALIVE + textwrap.dedent(src))
         subprocess.run(
             [sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d", str(d)],
             check=True,

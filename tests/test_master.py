@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fmus.bundle import PYTHONFMU_WORKAROUNDS
+from fmus.bundle import PYTHONFMU_KEEPALIVE
 from testbench.direct import simulate
 from testbench.engines import RunOptions, run_libcosim_structure
 from testbench.graph import AlgebraicLoopError
@@ -162,7 +162,7 @@ def flaky_fmu(tmp_path_factory) -> Path:
     (pkg / "block.py").write_text(FLAKY_BLOCK)
     script = src / "flakyfmu_slave.py"
     script.write_text(
-        PYTHONFMU_WORKAROUNDS
+        PYTHONFMU_KEEPALIVE
         + "from flakyfmu.adapter import make_slave_base\n"
         "from flakyfmu.block import FlakySaturation as _B\n"
         "Fmi2Slave = make_slave_base(_B, model_name='Flaky', guid='flaky-1', "

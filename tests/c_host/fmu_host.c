@@ -234,7 +234,7 @@ int main(int argc, char **argv)
     free_instance(c);
     if (dlclose(lib) != 0) die("dlclose: %s", dlerror());
     free(guid);
-    /* _exit, not return: pythonfmu 0.7.0 stays loaded after dlclose (its std::thread pins it) and its
+    /* _exit, not return: pythonfmu 0.7.0 stays loaded after dlclose (its STB_GNU_UNIQUE symbols pin it) and its
      * ELF destructor finalizePythonInterpreter() then runs at process exit *after* the C++ static
      * destructors already destroyed its shared_ptr<PyState>; that use-after-free corrupts the heap and
      * the process aborts at exit ("free(): corrupted unsorted chunks", seen with numpy loaded). */
