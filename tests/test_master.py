@@ -212,10 +212,13 @@ def test_fmu_without_a_binary_for_this_platform_is_refused_in_one_line(fmu_dir, 
     needle = r"component 'sat': .*Broken.fmu has no binary for linux64 .*platforms in it: win64"
     with pytest.raises(StructureError, match=needle):
         FmpyMaster(read_system_structure(p))  # refused before anything is instantiated
-    res = subprocess.run([sys.executable, "-m", "testbench.run", "--ssd", str(p), "--out",
-                          str(tmp_path / "out")], capture_output=True, text=True, cwd=ROOT)
-    assert res.returncode == 2 and "Traceback" not in res.stderr  # bad input
-    assert len(res.stderr.splitlines()) == 1 and re.match("error: " + needle, res.stderr)
+    for engine in ("fmpy", "libcosim"):  # the same check before either engine runs
+        res = subprocess.run([sys.executable, "-m", "testbench.run", "--ssd", str(p),
+                              "--engine", engine, "--out", str(tmp_path / "out")],
+                             capture_output=True, text=True, cwd=ROOT)
+        assert res.returncode == 2 and "Traceback" not in res.stderr, engine  # bad input
+        assert len(res.stderr.splitlines()) == 1, engine
+        assert re.match("error: " + needle, res.stderr), engine
 
 
 def test_fmu_whose_instantiation_fails_is_named_with_its_log(fmu_dir, tmp_path):
