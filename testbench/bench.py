@@ -28,8 +28,8 @@ def _fmi_call_cost(fmu: Path, n: int = 20000) -> float:
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
 
-    from . import pythonfmu_exit
-    from .master import _raw_functions
+    from .cosim import pythonfmu_exit
+    from .cosim.master import _raw_functions
 
     md = read_model_description(str(fmu))
     f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)),
@@ -112,12 +112,13 @@ def main(argv: list[str] | None = None) -> int:
 
     from fmus.build import build_all
 
-    from .direct import simulate
-    from .engines import run_libcosim_structure
-    from .master import FmpyMaster
-    from .scenario import load_scenario
-    from .ssp import read_system_structure, write_ssd
-    from .system import build_system
+    from .cosim.execute import run_libcosim_structure
+    from .cosim.master import FmpyMaster
+    from .cosim.ssd import read_system_structure
+    from .loop.direct import simulate
+    from .loop.ssp_export import write_ssd
+    from .loop.system import build_system
+    from .scenarios.loader import load_scenario
 
     build_all(args.fmu_dir, verbose=False)
     system = build_system(load_scenario(args.scenario), args.controller)

@@ -9,22 +9,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
-import time
-from dataclasses import asdict
 from pathlib import Path
 
-import numpy as np
-
-from .acceptance import check_run
-from .engines import ENGINES, NATIVE_ALGORITHM, EngineError, RunOptions, check_options, run_system
-from .metrics import compute_metrics
-from .scenario import BUILT_IN, CONTROLLERS, ScenarioError, load_scenario
-from .system import SettingError, System, build_system, check_settings, parse_settings
-
-METRICS = ("mse_cm2", "rmse_cm", "max_error_cm", "min_clearance_m")
+from .cosim.execute import EngineError
+from .experiments.runner import run_jobs
+from .experiments.summary import summarise
+from .loop.engines import ENGINES, NATIVE_ALGORITHM, RunOptions, check_options
+from .loop.system import SettingError, System, build_system, check_settings, parse_settings
+from .scenarios.loader import BUILT_IN, CONTROLLERS, ScenarioError, load_scenario
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -54,108 +48,8 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _job(system: System, opts: RunOptions) -> dict:
-    """One co-simulation (in a worker process): recording and metrics, or the error."""
-    t0 = time.perf_counter()
-    try:
-        rec = run_system(system, opts)
-    except EngineError as exc:
-        return {"system": system, "error": str(exc), "partial": exc.partial,
-                "wall_s": time.perf_counter() - t0}
-    wall = time.perf_counter() - t0
-    m = compute_metrics(rec, system.scenario.obstacles, system.component("plant").params.b)
-    return {"system": system, "recording": rec, "metrics": m, "wall_s": wall}
-
-
-class _Progress:
-    """A one-line progress bar on a terminal; silent otherwise."""
-
-    def __init__(self, total: int) -> None:
-        self.total, self.done, self.tty = total, 0, sys.stderr.isatty()
-
-    def tick(self, label: str) -> None:
-        self.done += 1
-        if self.tty:
-            bar = "#" * (30 * self.done // self.total)
-            sys.stderr.write(f"\r[{bar:<30}] {self.done}/{self.total} {label:<40}")
-            if self.done == self.total:
-                sys.stderr.write("\n")
-            sys.stderr.flush()
-
-
-def _run_all(jobs: list[tuple[System, RunOptions]], workers: int) -> list[dict]:
-    progress = _Progress(len(jobs))
-    results = []
-    if workers <= 1 or len(jobs) == 1:
-        for system, opts in jobs:
-            results.append(_job(system, opts))
-            progress.tick(f"{system.scenario.name}/{system.controller}/seed {system.seed}")
-        return results
-    import concurrent.futures as cf
-    import multiprocessing as mp
-
-    # spawn: every worker loads the FMUs' shared libraries and interpreter state afresh.
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-        futures = {pool.submit(_job, s, o): i for i, (s, o) in enumerate(jobs)}
-        done: dict[int, dict] = {}
-        for fut in cf.as_completed(futures):
-            res = fut.result()
-            done[futures[fut]] = res
-            s = res["system"]
-            progress.tick(f"{s.scenario.name}/{s.controller}/seed {s.seed}")
-    return [done[i] for i in range(len(jobs))]
-
-
-def _clean(value):
-    """JSON has no inf/nan: they become null (e.g. the clearance with no obstacles)."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_clean(v) for v in value]
-    return value
-
-
 def _num(value, fmt: str) -> str:
     return "n/a" if value is None else format(value, fmt)
-
-
-def _summarise(group: list[dict], opts: RunOptions) -> dict:
-    """One summary record per scenario and controller over its seeds."""
-    first = group[0]["system"]
-    sc, ctrl = first.scenario, first.controller
-    ok = [g for g in group if "metrics" in g]
-    runs, checks = [], []
-    for g in group:
-        s = g["system"]
-        if "metrics" not in g:
-            runs.append({"seed": s.seed, "error": g["error"], "verdict": "error"})
-            continue
-        c = check_run(g["metrics"], sc.acceptance[ctrl])
-        checks += [{"seed": s.seed, **asdict(x)} for x in c]
-        runs.append({"seed": s.seed, **asdict(g["metrics"]), "wall_s": g["wall_s"],
-                     "verdict": "pass" if all(x.passed for x in c) else "fail"})
-    rec = {"scenario": sc.name, "controller": ctrl, "seed": first.seed, "ts": sc.ts,
-           "steps": sc.steps, "engine": opts.engine, "algorithm": opts.algorithm}
-    for key in (*METRICS, "collision", "wall_s"):
-        values = [g["metrics"].__dict__[key] if key != "wall_s" else g["wall_s"] for g in ok]
-        if key == "collision":
-            rec[key] = any(values) if values else None
-        else:
-            rec[key] = float(np.mean(values)) if values else None
-            if len(group) > 1 and values:
-                rec[f"{key}_std"] = float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
-    if len(group) > 1:
-        rec["seeds"] = [g["system"].seed for g in group]
-        rec["runs"] = runs
-    errors = [r for r in runs if r.get("error")]
-    rec["verdict"] = "error" if errors else (
-        "pass" if all(r["verdict"] == "pass" for r in runs) else "fail")
-    if errors:
-        rec["error"] = errors[0]["error"]
-    rec["checks"] = checks
-    return _clean(rec)
 
 
 def _prepare(args: argparse.Namespace) -> tuple[list[System], RunOptions]:
@@ -196,9 +90,9 @@ def _ensure_fmus(systems: list[System], opts: RunOptions, no_build: bool) -> Non
 
 def _check_structures(systems: list[System], opts: RunOptions) -> None:
     """Each distinct system's structure against its FMUs, before anything runs."""
-    from .engines import ssd_for
-    from .master import FmpyMaster
-    from .ssp import read_system_structure
+    from .cosim.master import FmpyMaster
+    from .cosim.ssd import read_system_structure
+    from .loop.engines import ssd_for
 
     seen = set()
     for s in systems:
@@ -208,7 +102,7 @@ def _check_structures(systems: list[System], opts: RunOptions) -> None:
 
 
 def _write_ssp_archives(systems: list[System], opts: RunOptions, out: Path) -> None:
-    from .ssp import write_ssp
+    from .loop.ssp_export import write_ssp
 
     seen = set()
     for s in systems:
@@ -220,16 +114,16 @@ def _write_ssp_archives(systems: list[System], opts: RunOptions, out: Path) -> N
 
 def _run_ssd(args: argparse.Namespace) -> int:
     """Run a user's .ssd/.ssp with the fmpy master or libcosim; time series only."""
-    from .engines import run_structure
-    from .master import StructureError
-    from .ssp import SsdError, read_system_structure
+    from .cosim.execute import run_structure
+    from .cosim.master import StructureError
+    from .cosim.ssd import SsdError, read_system_structure
 
     engine = "fmpy" if args.engine == "direct" else args.engine
     opts = RunOptions(engine=engine, algorithm=args.algorithm or NATIVE_ALGORITHM[engine])
     try:
         check_options(opts)
         structure = read_system_structure(args.ssd)
-        rec = run_structure(structure, opts)
+        rec = run_structure(structure, opts.engine, opts.algorithm)
     except (SsdError, StructureError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -267,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
     workers = max(1, min(args.jobs, len(systems)))
     print(f"{len(systems)} run(s), engine {opts.engine} ({opts.algorithm}), "
           f"{workers} worker(s), output in {out}")
-    results = _run_all([(s, opts) for s in systems], workers)
+    results = run_jobs([(s, opts) for s in systems], workers)
 
     groups: dict[tuple[str, str], list[dict]] = {}
     for res in results:
@@ -284,9 +178,9 @@ def main(argv: list[str] | None = None) -> int:
                 res["partial"].write_csv(out / "timeseries" / f"{stem}_partial.csv")
         groups.setdefault((s.scenario.name, s.controller), []).append(res)
 
-    records = [_summarise(g, opts) for g in groups.values()]
+    records = [summarise(g, opts) for g in groups.values()]
     (out / "summary.json").write_text(json.dumps(records, indent=2, allow_nan=False) + "\n")
-    from .report import table3_markdown
+    from .report.table3 import table3_markdown
 
     (out / "table3.md").write_text(table3_markdown(records))
     status = 0
@@ -316,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _figures(results: list[dict], out: Path) -> None:
-    from .report import write_figures
+    from .report.figures import write_figures
 
     by_scenario: dict[str, dict] = {}
     for res in results:

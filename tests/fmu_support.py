@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from testbench import pythonfmu_exit
+from testbench.cosim import pythonfmu_exit
 
 ROOT = Path(__file__).resolve().parent.parent
 TEST_FMU_DIR = ROOT / "build" / "test-fmus"

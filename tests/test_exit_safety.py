@@ -23,7 +23,7 @@ from .fmu_support import ROOT, built_fmus
 
 LIBCOSIM = """
 import sys
-from testbench.libcosim_engine import run_libcosim
+from testbench.cosim.libcosim_engine import run_libcosim
 t, v = run_libcosim({"s": sys.argv[1]}, {}, [], 0.01, 5, [("s", "wL_s")])
 print("rows", len(t))
 """
@@ -119,7 +119,7 @@ def test_guard_holds_exactly_the_loaded_fmu_libraries(tmp_path):
         import sys
         from fmpy import extract, read_model_description
         from fmpy.fmi2 import FMU2Slave
-        from testbench import pythonfmu_exit as p
+        from testbench.cosim import pythonfmu_exit as p
         before = p.guard_loaded()
         md = read_model_description(sys.argv[1])
         f = FMU2Slave(guid=md.guid, unzipDirectory=extract(sys.argv[1]),

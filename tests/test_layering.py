@@ -76,7 +76,7 @@ def test_the_checker_catches_violations(tmp_path):
     """The checker itself can fail: each of these lines is refused."""
     for line in ("import controllers", "from plant import DiffDrive", "import fmpy",
                  "from pythonfmu import Fmi2Slave", "import control as ct",
-                 "import matplotlib.pyplot as plt", "from testbench.scenario import x",
+                 "import matplotlib.pyplot as plt", "from testbench.scenarios.loader import x",
                  "from fmus import adapter", "from .. import plant", "import tomli",
                  "importlib.import_module('fmpy')"):
         p = tmp_path / "m.py"

@@ -13,10 +13,10 @@ import pytest
 from fmus.bundle import PYTHONFMU_KEEPALIVE
 
 try:
-    from testbench.libcosim_engine import run_libcosim
+    from testbench.cosim.libcosim_engine import run_libcosim
 except ImportError:  # project root not on sys.path
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from testbench.libcosim_engine import run_libcosim
+    from testbench.cosim.libcosim_engine import run_libcosim
 
 # Unique module names: in-process pythonfmu FMUs share sys.modules with this interpreter.
 SOURCES = {

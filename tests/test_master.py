@@ -14,13 +14,14 @@ import numpy as np
 import pytest
 
 from fmus.bundle import PYTHONFMU_KEEPALIVE
-from testbench.direct import simulate
-from testbench.engines import RunOptions, run_libcosim_structure
-from testbench.graph import AlgebraicLoopError
-from testbench.master import FmpyMaster, MasterError, StructureError
-from testbench.scenario import load_scenario
-from testbench.ssp import read_system_structure, write_ssd, write_ssp
-from testbench.system import build_system
+from testbench.cosim.graph import AlgebraicLoopError
+from testbench.cosim.master import FmpyMaster, MasterError, StructureError
+from testbench.cosim.ssd import read_system_structure
+from testbench.loop.direct import simulate
+from testbench.loop.engines import RunOptions, run_libcosim_structure
+from testbench.loop.ssp_export import write_ssd, write_ssp
+from testbench.loop.system import build_system
+from testbench.scenarios.loader import load_scenario
 
 from .fmu_support import ROOT, TEST_FMU_DIR, built_fmus
 
@@ -243,7 +244,7 @@ def test_fmu_whose_instantiation_fails_is_named_with_its_log(fmu_dir, tmp_path):
 
 
 def test_options_that_do_not_fit_are_refused(fmu_dir):
-    from testbench.engines import check_options
+    from testbench.loop.engines import check_options
 
     with pytest.raises(ValueError, match="libcosim runs only its own algorithm"):
         check_options(RunOptions(engine="libcosim", algorithm="gauss-seidel"))
@@ -257,7 +258,7 @@ def test_options_that_do_not_fit_are_refused(fmu_dir):
     ('name="sensor"', 'name="oac"', "component name 'oac' is used twice"),
 ])
 def test_bad_experiment_or_names_in_ssd_are_refused(fmu_dir, tmp_path, old, new, needle):
-    from testbench.ssp import SsdError
+    from testbench.cosim.ssd import SsdError
 
     p = _edit_ssd(write_ssd(_system(), fmu_dir, tmp_path / "e.ssd"), old, new)
     with pytest.raises(SsdError) as exc:

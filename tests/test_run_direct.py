@@ -13,10 +13,10 @@ import sys
 import numpy as np
 import pytest
 
-from testbench.direct import simulate
-from testbench.metrics import compute_metrics
-from testbench.scenario import load_scenario
-from testbench.system import build_system
+from testbench.experiments.metrics import compute_metrics
+from testbench.loop.direct import simulate
+from testbench.loop.system import build_system
+from testbench.scenarios.loader import load_scenario
 
 B = 0.15
 

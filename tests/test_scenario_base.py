@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from testbench.scenario import SCENARIO_DIR, ScenarioError, load_scenario
+from testbench.scenarios.loader import SCENARIO_DIR, ScenarioError, load_scenario
 
 
 def test_builtin_II_and_III_share_scenario_I_except_obstacles():

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from controllers.virtual_vehicle import VehicleParams, VirtualVehicle
-from testbench.scenario import BUILT_IN, ScenarioError, load_scenario
+from testbench.scenarios.loader import BUILT_IN, ScenarioError, load_scenario
 
 B = 0.15  # body radius (2b = 0.30 m)
 

@@ -12,8 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from testbench import stability as st
-from testbench import stability_model as sm
+from testbench import stability as stability_cli
+from testbench.analysis import stability as st
+from testbench.analysis import stability_model as sm
 
 from .fmu_support import built_fmus
 
@@ -154,7 +155,7 @@ def test_cross_track_loop_matches_hand_polynomial() -> None:
 def cli_out(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("stability")
     # the validation runs go through the FMUs under the fmpy master (the default)
-    assert st.main(["--ts-sweep", "0.01", "0.05", "--validate-ts", "0.01", "0.05",
+    assert stability_cli.main(["--ts-sweep", "0.01", "0.05", "--validate-ts", "0.01", "0.05",
                     "--seeds", "1", "--fmu-dir", str(built_fmus().popitem()[1].parent),
                     "--out", str(out)]) == 0
     return out
@@ -228,7 +229,7 @@ def test_secondary_only_when_the_given_heading_loop_is_unstable() -> None:
 
 
 def _summary(argv: list[str], tmp: Path) -> tuple[dict, str]:
-    assert st.main([*argv, "--ts-sweep", "0.01", "0.05", "--no-validation",
+    assert stability_cli.main([*argv, "--ts-sweep", "0.01", "0.05", "--no-validation",
                     "--out", str(tmp)]) == 0
     data = json.loads((tmp / "stability.json").read_text())
     return data, (tmp / "report.md").read_text()
@@ -267,7 +268,7 @@ def test_report_text_follows_the_numbers_with_small_a_phi(tmp_path: Path) -> Non
 ])
 def test_bad_input_exits_2_with_one_line(argv: list[str], word: str, tmp_path: Path,
                                          capsys: pytest.CaptureFixture[str]) -> None:
-    assert st.main([*argv, "--out", str(tmp_path / "o")]) == 2
+    assert stability_cli.main([*argv, "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and word in err
     assert not (tmp_path / "o").exists()

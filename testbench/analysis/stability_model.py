@@ -5,7 +5,7 @@ wheels unsaturated: the robot speed is r * (w_L + w_D) / 2 = r a_v |v_z| filtere
 
     L(s) = Kp (1 + 1/(Ti s)) * r a_v / (tau s + 1) * 1/s.
 
-Sampled at T_s the implementation is exactly (testbench/direct.py, DESIGN.md section 3)
+Sampled at T_s the implementation is exactly (testbench/loop/direct.py, DESIGN.md section 3)
 
     C(z) = Kp (1 + T_s / (Ti (z - 1)))     rectangle-rule integral, outputs from inputs at t_k
     F(z) = (1 - a) / (z - a), a = e^(-T_s/tau)   exact ZOH filter, output = its state

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from ..scenarios.loader import Acceptance
 from .metrics import Metrics
-from .scenario import Acceptance
 
 
 @dataclass(frozen=True)

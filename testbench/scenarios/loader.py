@@ -12,7 +12,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib  # type: ignore[no-redef]
 
-SCENARIO_DIR = Path(__file__).with_name("scenarios")
+SCENARIO_DIR = Path(__file__).parent  # the built-in TOML files sit beside this loader
 BUILT_IN = {"I": "scenario_I.toml", "II": "scenario_II.toml", "III": "scenario_III.toml"}
 CONTROLLERS = ("pi", "flc")
 

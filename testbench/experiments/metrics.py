@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .recording import Recording
-from .scenario import Obstacle
+from ..cosim.recording import Recording
+from ..scenarios.loader import Obstacle
 
 
 @dataclass(frozen=True)

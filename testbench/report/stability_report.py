@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from . import stability_model as sm
+from ..analysis import stability_model as sm
 
 
 def _plt() -> Any:
@@ -309,7 +309,7 @@ def report_text(data: dict, figs: dict[str, str]) -> str:
     add("")
 
     add("## 1. Loop and assumptions\n")
-    add("Signal chain per step T_s (testbench/system.py): TTC (eq. 2-4, outputs at t_k from "
+    add("Signal chain per step T_s (testbench/loop/system.py): TTC (eq. 2-4, outputs at t_k from "
         "inputs at t_k, no computational delay) -> combiner (weights 1/0 far from obstacles) "
         "-> output filter G_F (exact discretisation for a held input, outputs its state) -> "
         "saturation +-15 rad/s -> diff drive (eq. 1, exact arc over the step, outputs its "

@@ -20,7 +20,7 @@ from plant.diff_drive import DiffDrive
 from plant.obstacle_sensor import ObstacleSensor
 from plant.saturation import Saturation
 
-from .scenario import CONTROLLERS, Scenario, ScenarioError
+from ..scenarios.loader import CONTROLLERS, Scenario, ScenarioError
 
 # Component name -> block class; "ttc" is the PI or the fuzzy controller.
 TTC_CLASSES = {"pi": PiTtc, "flc": FuzzyTtc}

@@ -1,22 +1,19 @@
-"""The system structure as a standard SSP 1.0 System Structure Description (.ssd/.ssp).
+"""Reading a standard SSP 1.0 System Structure Description (.ssd/.ssp) into a
+`SystemStructure`, the co-simulation engines' only input.
 
-Writing: from a `System` (scenario + controller) and the built FMUs. Reading: any
-.ssd or .ssp that uses FMU components, inline parameter values and plain connections,
+Any .ssd or .ssp that uses FMU components, inline parameter values and plain connections,
 validated against the SSP schema that fmpy ships and parsed with fmpy's SSD reader.
 """
 
 from __future__ import annotations
 
 import math
-import os
 import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 from xml.etree import ElementTree as ET
-
-from .system import System
 
 NS = {
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
@@ -26,7 +23,6 @@ NS = {
 for _prefix, _uri in NS.items():
     ET.register_namespace(_prefix, _uri)
 FMU_TYPE = "application/x-fmu-sharedlibrary"
-_TYPE_OF = {float: "Real", int: "Integer", str: "String", bool: "Boolean"}
 
 
 class SsdError(ValueError):
@@ -50,75 +46,8 @@ class SystemStructure:
     start_time: float = 0.0
 
 
-def _q(prefix: str, tag: str) -> str:
+def qname(prefix: str, tag: str) -> str:
     return f"{{{NS[prefix]}}}{tag}"
-
-
-def ssd_tree(system: System, fmu_source: dict[str, str]) -> ET.ElementTree:
-    """The SSD of a system; fmu_source maps FMU model name -> the component's `source`."""
-    sc = system.scenario
-    root = ET.Element(_q("ssd", "SystemStructureDescription"),
-                      {"version": "1.0", "name": f"scenario_{sc.name}_{system.controller}"})
-    sys_el = ET.SubElement(root, _q("ssd", "System"),
-                           {"name": "robot", "description": sc.description})
-    elements = ET.SubElement(sys_el, _q("ssd", "Elements"))
-    for comp in system.components:
-        el = ET.SubElement(elements, _q("ssd", "Component"),
-                           {"name": comp.name, "type": FMU_TYPE,
-                            "source": fmu_source[comp.model_name]})
-        connectors = ET.SubElement(el, _q("ssd", "Connectors"))
-        for name, *_ in comp.block_class.INPUTS:
-            c = ET.SubElement(connectors, _q("ssd", "Connector"), {"name": name, "kind": "input"})
-            ET.SubElement(c, _q("ssc", "Real"))
-        for name, *_ in comp.block_class.OUTPUTS:
-            c = ET.SubElement(connectors, _q("ssd", "Connector"), {"name": name, "kind": "output"})
-            ET.SubElement(c, _q("ssc", "Real"))
-        bindings = ET.SubElement(el, _q("ssd", "ParameterBindings"))
-        binding = ET.SubElement(bindings, _q("ssd", "ParameterBinding"))
-        values = ET.SubElement(binding, _q("ssd", "ParameterValues"))
-        pset = ET.SubElement(values, _q("ssv", "ParameterSet"), {"version": "1.0",
-                                                                 "name": comp.name})
-        params = ET.SubElement(pset, _q("ssv", "Parameters"))
-        for fname, value in vars(comp.params).items():
-            p = ET.SubElement(params, _q("ssv", "Parameter"), {"name": fname})
-            kind = _TYPE_OF[type(value)]
-            text = repr(value) if kind == "Real" else str(value).lower() if kind == "Boolean" \
-                else str(value)
-            ET.SubElement(p, _q("ssv", kind), {"value": text})
-    conns = ET.SubElement(sys_el, _q("ssd", "Connections"))
-    for src, src_var, dst, dst_var in system.connections:
-        ET.SubElement(conns, _q("ssd", "Connection"), {
-            "startElement": src, "startConnector": src_var,
-            "endElement": dst, "endConnector": dst_var})
-    ann = ET.SubElement(sys_el, _q("ssd", "Annotations"))
-    a = ET.SubElement(ann, _q("ssc", "Annotation"), {"type": "org.robot-fmu-stack.master"})
-    ET.SubElement(a, "FixedStepMaster", {"stepSize": repr(sc.ts)})
-    ET.SubElement(root, _q("ssd", "DefaultExperiment"), {"startTime": "0.0",
-                                                         "stopTime": repr(sc.t_end)})
-    ET.indent(root)
-    return ET.ElementTree(root)
-
-
-def write_ssd(system: System, fmu_dir: Path, path: Path) -> Path:
-    """A standalone .ssd whose component sources point (relatively) at fmu_dir."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    rel = Path(os.path.relpath(fmu_dir.resolve(), path.parent.resolve()))
-    sources = {c.model_name: (rel / f"{c.model_name}.fmu").as_posix() for c in system.components}
-    ssd_tree(system, sources).write(path, encoding="UTF-8", xml_declaration=True)
-    return path
-
-
-def write_ssp(system: System, fmu_dir: Path, path: Path) -> Path:
-    """An .ssp archive: SystemStructure.ssd plus the FMUs under resources/."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    sources = {c.model_name: f"resources/{c.model_name}.fmu" for c in system.components}
-    tree = ssd_tree(system, sources)
-    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
-        z.writestr("SystemStructure.ssd", ET.tostring(tree.getroot(), encoding="UTF-8",
-                                                       xml_declaration=True))
-        for name in sorted(set(sources)):
-            z.write(fmu_dir / f"{name}.fmu", f"resources/{name}.fmu")
-    return path
 
 
 def read_system_structure(path: Path) -> SystemStructure:
@@ -212,5 +141,5 @@ def _typed(kind: str, value: str, path: Path, comp: str, name: str) -> Any:
                        f"value {value!r}") from None
 
 
-__all__ = ["SsdError", "SystemStructure", "ComponentSpec", "write_ssd", "write_ssp",
+__all__ = ["FMU_TYPE", "NS", "SsdError", "SystemStructure", "ComponentSpec", "qname",
            "read_system_structure"]

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .graph import feedthrough_order
-from .recording import Recording
+from ..cosim.graph import feedthrough_order
+from ..cosim.recording import Recording
 from .system import System
 
 

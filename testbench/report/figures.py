@@ -1,4 +1,4 @@
-"""Reports of a set of runs: table3.md beside the paper, and the figures as PNG.
+"""Figures of a set of runs as PNG: paths with robot snapshots, error over time, wheels.
 
 Plot functions take data and an optional matplotlib Axes and return the Figure, as
 in python-control; the caller saves and closes it.
@@ -7,73 +7,18 @@ in python-control; the caller saves and closes it.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .metrics import tracking_error_m
-from .recording import Recording
-from .scenario import Scenario
+from ..cosim.recording import Recording
+from ..experiments.metrics import tracking_error_m
+from ..scenarios.loader import Scenario
 
-# Table 3 of the paper, "MSE value [cm]" (unit ambiguous: see table3.md).
-PAPER_TABLE3 = {("I", "pi"): 26.9, ("I", "flc"): 17.6, ("II", "pi"): 51.9, ("II", "flc"): 22.7}
 SNAPSHOTS_S = {"I": (0, 3, 6, 10, 15, 35), "II": (0, 3, 7, 13, 35)}
 COLOURS = {"pi": "tab:red", "flc": "tab:green"}
 LABELS = {"pi": "PI TTC", "flc": "FLC TTC"}
-
-
-def _fmt(x: float | None, digits: int = 1) -> str:
-    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
-
-
-def _ratio(a: float | None, b: float | None) -> float | None:
-    return None if a is None or b is None or b == 0 else a / b
-
-
-def table3_markdown(records: Sequence[dict]) -> str:
-    """Our MSE (cm^2) and RMSE (cm) beside the paper's Table 3, with FLC/PI and II/I."""
-    ours: dict[tuple[str, str], dict] = {(r["scenario"], r["controller"]): r for r in records}
-    lines = [
-        "# Table 3: tracking error, ours beside the paper's",
-        "",
-        "Error = distance between the desired (x*, y*) and the true robot position (x, y) at",
-        "the same communication point, over every point from 0 to t_end. The paper's column",
-        "is headed \"MSE value [cm]\": a mean square error would be in cm^2, so we give both",
-        "MSE (cm^2) and RMSE (cm). Nothing was tuned to the paper's values.",
-        "",
-        "| Scenario | TTC | paper \"MSE [cm]\" | ours MSE [cm^2] | ours RMSE [cm] | "
-        "max error [cm] | min clearance [m] | collision | seeds |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for (sc, ctrl), r in sorted(ours.items()):
-        seeds = r.get("seeds", [r["seed"]])
-        lines.append(
-            f"| {sc} | {ctrl.upper()} | {_fmt(PAPER_TABLE3.get((sc, ctrl)))} | "
-            f"{_fmt(r['mse_cm2'])}{_pm(r, 'mse_cm2')} | {_fmt(r['rmse_cm'], 2)}"
-            f"{_pm(r, 'rmse_cm', 2)} | {_fmt(r['max_error_cm'])} | "
-            f"{_fmt(r['min_clearance_m'], 3)} | {r['collision']} | {len(seeds)} |")
-    lines += ["", "## Ratios", "",
-              "| ratio | paper | ours (MSE) | ours (RMSE) |", "|---|---|---|---|"]
-
-    def get(sc: str, ctrl: str, key: str) -> float | None:
-        r = ours.get((sc, ctrl))
-        return None if r is None else r[key]
-
-    for label, a, b in (("FLC/PI, Scenario I", ("I", "flc"), ("I", "pi")),
-                        ("FLC/PI, Scenario II", ("II", "flc"), ("II", "pi")),
-                        ("II/I, PI", ("II", "pi"), ("I", "pi")),
-                        ("II/I, FLC", ("II", "flc"), ("I", "flc"))):
-        lines.append(f"| {label} | {_fmt(_ratio(PAPER_TABLE3[a], PAPER_TABLE3[b]), 2)} | "
-                     f"{_fmt(_ratio(get(*a, 'mse_cm2'), get(*b, 'mse_cm2')), 2)} | "
-                     f"{_fmt(_ratio(get(*a, 'rmse_cm'), get(*b, 'rmse_cm')), 2)} |")
-    return "\n".join(lines) + "\n"
-
-
-def _pm(r: dict, key: str, digits: int = 1) -> str:
-    std = r.get(f"{key}_std")
-    return "" if std is None else f" +- {std:.{digits}f}"
 
 
 def _robot(ax: Any, x: float, y: float, phi: float, b: float, colour: str) -> None:

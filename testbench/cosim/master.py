@@ -31,7 +31,7 @@ import numpy as np
 from . import pythonfmu_exit
 from .graph import feedthrough_order
 from .recording import Recording
-from .ssp import SystemStructure
+from .ssd import SystemStructure
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 _STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
@@ -398,5 +398,5 @@ class FmpyMaster:
             except Exception:  # noqa: BLE001 - already failed FMUs may refuse
                 pass
             # fmi2FreeInstance only: the library stays loaded and is reused by later runs
-            # from the same extracted folder (exit safety: testbench.pythonfmu_exit)
+            # from the same extracted folder (exit safety: testbench.cosim.pythonfmu_exit)
             inst.fmu.fmi2FreeInstance(inst.fmu.component)

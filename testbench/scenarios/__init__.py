@@ -1,0 +1,1 @@
+"""The scenarios: the built-in TOML files (I, II, III) and their loader."""
