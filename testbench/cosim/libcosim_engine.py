@@ -174,56 +174,12 @@ def run_libcosim(
     observer = CosimObserver.create_time_series()
     slaves: list[CosimLocalSlave] = []
     try:
-        index: dict[str, int] = {}
-        variables: dict[str, dict[str, tuple[int, CosimVariableType]]] = {}
-        for name, path in fmus.items():
-            if not os.path.isfile(path):
-                raise ValueError(f"component {name!r}: FMU file {path!r} does not exist")
-            slave = CosimLocalSlave(os.fspath(path), name)
-            if not slave.ptr():
-                msg = get_last_error_message()
-                raise RuntimeError(f"component {name!r}: libcosim cannot load {path!r}: {msg}")
-            slaves.append(slave)
-            idx = ex.add_local_slave(slave)
-            if idx < 0:
-                msg = get_last_error_message()
-                raise RuntimeError(f"component {name!r}: adding {path!r} failed: {msg}")
-            index[name] = idx
-            variables[name] = {
-                v.name.decode(): (int(v.reference), CosimVariableType(v.type))
-                for v in ex.slave_variables(idx)
-            }
-
-        def lookup(
-            comp: str, var: str, role: str, real_only: bool
-        ) -> tuple[int, int, CosimVariableType]:
-            if comp not in index:
-                raise ValueError(f"{role}: unknown component {comp!r} (known: {sorted(index)})")
-            if var not in variables[comp]:
-                raise ValueError(f"{role}: component {comp!r} has no variable {var!r}")
-            vr, vtype = variables[comp][var]
-            if real_only and vtype is not CosimVariableType.REAL:
-                raise ValueError(f"{role}: {comp}.{var} is {vtype.name}, only Real is supported")
-            return index[comp], vr, vtype
-
+        find = _Variables(ex, _add_slaves(ex, fmus, slaves))
         for (comp, var), value in parameters.items():
-            idx, vr, vtype = lookup(comp, var, "parameter", real_only=False)
+            idx, vr, vtype = find(comp, var, "parameter", real_only=False)
             _set_initial(ex, idx, vr, vtype, value, f"{comp}.{var}")
-
-        for src_c, src_v, dst_c, dst_v in connections:
-            si, svr, _ = lookup(src_c, src_v, "connection source", real_only=True)
-            di, dvr, _ = lookup(dst_c, dst_v, "connection target", real_only=True)
-            if ex.connect_real_variables(si, svr, di, dvr) != 0:
-                msg = get_last_error_message()
-                raise RuntimeError(f"connecting {src_c}.{src_v} -> {dst_c}.{dst_v} failed: {msg}")
-
-        if not ex.add_observer(observer):
-            raise RuntimeError(f"adding the observer failed: {get_last_error_message()}")
-        recorded = [(key, *lookup(*key, "record", real_only=True)[:2]) for key in record]
-        for (comp, var), idx, vr in recorded:
-            if not observer.start_time_series(idx, vr, CosimVariableType.REAL):
-                raise RuntimeError(f"cannot observe {comp}.{var}: {get_last_error_message()}")
-
+        _connect(ex, find, connections)
+        recorded = _observe(ex, observer, find, record)
         if not ex.step(int(n_steps)):
             # For a failed step libcosim's message reads "<component>: <reason>".
             t_fail = ex.status().current_time / _NS
@@ -231,7 +187,6 @@ def run_libcosim(
                 f"libcosim failed at t={t_fail} s (initialisation, or the step starting there): "
                 f"{get_last_error_message()}"
             )
-
         expected_times = start_ns + step_ns * np.arange(n_steps + 1, dtype=np.int64)
         out: dict[tuple[str, str], np.ndarray] = {}
         for (comp, var), idx, vr in recorded:
@@ -246,3 +201,68 @@ def run_libcosim(
         del ex
         del observer
         slaves.clear()
+
+
+def _add_slaves(ex: CosimExecution, fmus: dict[str, str],
+                slaves: list[CosimLocalSlave]) -> dict[str, int]:
+    """Load every FMU into the execution; component name -> slave index. `slaves` keeps
+    the handles alive for the caller, who frees them after the execution."""
+    index: dict[str, int] = {}
+    for name, path in fmus.items():
+        if not os.path.isfile(path):
+            raise ValueError(f"component {name!r}: FMU file {path!r} does not exist")
+        slave = CosimLocalSlave(os.fspath(path), name)
+        if not slave.ptr():
+            msg = get_last_error_message()
+            raise RuntimeError(f"component {name!r}: libcosim cannot load {path!r}: {msg}")
+        slaves.append(slave)
+        idx = ex.add_local_slave(slave)
+        if idx < 0:
+            msg = get_last_error_message()
+            raise RuntimeError(f"component {name!r}: adding {path!r} failed: {msg}")
+        index[name] = idx
+    return index
+
+
+class _Variables:
+    """(component, variable) -> (slave index, value reference, type), with one clear error."""
+
+    def __init__(self, ex: CosimExecution, index: dict[str, int]) -> None:
+        self.index = index
+        self.variables = {
+            name: {v.name.decode(): (int(v.reference), CosimVariableType(v.type))
+                   for v in ex.slave_variables(idx)}
+            for name, idx in index.items()}
+
+    def __call__(self, comp: str, var: str, role: str,
+                 real_only: bool) -> tuple[int, int, CosimVariableType]:
+        if comp not in self.index:
+            raise ValueError(f"{role}: unknown component {comp!r} (known: {sorted(self.index)})")
+        if var not in self.variables[comp]:
+            raise ValueError(f"{role}: component {comp!r} has no variable {var!r}")
+        vr, vtype = self.variables[comp][var]
+        if real_only and vtype is not CosimVariableType.REAL:
+            raise ValueError(f"{role}: {comp}.{var} is {vtype.name}, only Real is supported")
+        return self.index[comp], vr, vtype
+
+
+def _connect(ex: CosimExecution, find: _Variables,
+             connections: list[tuple[str, str, str, str]]) -> None:
+    for src_c, src_v, dst_c, dst_v in connections:
+        si, svr, _ = find(src_c, src_v, "connection source", real_only=True)
+        di, dvr, _ = find(dst_c, dst_v, "connection target", real_only=True)
+        if ex.connect_real_variables(si, svr, di, dvr) != 0:
+            msg = get_last_error_message()
+            raise RuntimeError(f"connecting {src_c}.{src_v} -> {dst_c}.{dst_v} failed: {msg}")
+
+
+def _observe(ex: CosimExecution, observer: CosimObserver, find: _Variables,
+             record: list[tuple[str, str]]) -> list[tuple[tuple[str, str], int, int]]:
+    """Time series of every recorded variable: ((component, variable), index, vr)."""
+    if not ex.add_observer(observer):
+        raise RuntimeError(f"adding the observer failed: {get_last_error_message()}")
+    recorded = [(key, *find(*key, "record", real_only=True)[:2]) for key in record]
+    for (comp, var), idx, vr in recorded:
+        if not observer.start_time_series(idx, vr, CosimVariableType.REAL):
+            raise RuntimeError(f"cannot observe {comp}.{var}: {get_last_error_message()}")
+    return recorded

@@ -317,16 +317,7 @@ class FmpyMaster:
         names = [f"{i.name}.{o}" for i in order for o in i.out_names]
         data = np.empty((n_steps + 1, len(names)))
         t = st.start_time + h * np.arange(n_steps + 1)
-        pos = {i.name: k for k, i in enumerate(order)}
-        # wiring[dst] = [(dst input slot, src instance, src output slot, src is earlier)]
-        wiring: dict[str, list] = {i.name: [] for i in order}
-        for src, sv, dst, dv in st.connections:
-            s = insts[src]
-            wiring[dst].append((insts[dst].in_names.index(dv), s.out_buf,
-                                s.out_names.index(sv), pos[src] < pos[dst]))
-        early = {n: [(a, b, c) for a, b, c, e in w if e] for n, w in wiring.items()}
-        late = {n: [(a, b, c) for a, b, c, e in w if not e] for n, w in wiring.items()}
-        every = {n: [(a, b, c) for a, b, c, _ in w] for n, w in wiring.items()}
+        early, late, every = self._wiring(insts, order)
         cols = []
         col = 0
         for inst in order:
@@ -386,6 +377,20 @@ class FmpyMaster:
         t_end = time.perf_counter()
         self.timing = {"setup_s": t_loop - t_start, "loop_s": t_end - t_loop}
         return Recording(t=t, names=names, data=data)
+
+    def _wiring(self, insts: dict[str, _Instance], order: list[_Instance]) -> tuple[dict, ...]:
+        """Per destination FMU, its input wires (input slot, source buffer, source slot):
+        from FMUs earlier in the feedthrough order, from later ones, and all of them."""
+        pos = {i.name: k for k, i in enumerate(order)}
+        wiring: dict[str, list] = {i.name: [] for i in order}
+        for src, sv, dst, dv in self.structure.connections:
+            s = insts[src]
+            wiring[dst].append((insts[dst].in_names.index(dv), s.out_buf,
+                                s.out_names.index(sv), pos[src] < pos[dst]))
+        early = {n: [(a, b, c) for a, b, c, e in w if e] for n, w in wiring.items()}
+        late = {n: [(a, b, c) for a, b, c, e in w if not e] for n, w in wiring.items()}
+        every = {n: [(a, b, c) for a, b, c, _ in w] for n, w in wiring.items()}
+        return early, late, every
 
     def _params(self, name: str) -> dict[str, tuple[str, Any]]:
         return next(c.parameters for c in self.structure.components if c.name == name)
