@@ -122,6 +122,64 @@ def test_pi_integral_changes_outputs_only_through_eq2():
     assert wl == approx(A_V * 5.4 * 0.3) and wd == approx(A_V * 5.4 * 0.3)
 
 
+def test_pi_integral_uses_the_measured_position_on_both_axes():
+    # Robot at (1.0, 2.0) heading 0.7 (three different numbers in x, y, phi), reference
+    # (1.3, 2.4): e = (0.3, 0.4). After three steps e_zi = 3 * 0.01 * (0.3, 0.4) =
+    # (0.009, 0.012); e + e_zi/Ti = (0.318, 0.424); gain 5.4; |v_z| = 5.4 * 0.53 = 2.862;
+    # phi_z = atan2(0.424, 0.318) = atan2(4, 3).
+    pi = PiTtc()
+    u = pi_u(ref=(1.3, 2.4), phi_ref=2.0, pos=(1.0, 2.0), phi=0.7)
+    for k in range(3):
+        pi.step(k * TS, TS, u)
+    assert pi.get_state()["ezi"] == approx([0.009, 0.012], abs=1e-15)
+    wl, wd = pi.outputs(3 * TS, u)
+    dphi = (math.atan2(4.0, 3.0) - 0.7) / TS
+    assert wl == approx(A_V * 2.862 - A_PHI * dphi) and wd == approx(A_V * 2.862 + A_PHI * dphi)
+
+
+def test_pi_integral_follows_a_moving_robot():
+    # e_zi = sum_k (r_k - p_k) T_s with reference and robot both moving, on each axis
+    # separately: reference x_k* = 2 + 0.1 k, y_k* = -1; robot x_k = 2, y_k = -1 - 0.2 k
+    # (phi = 3, never an error term). After 4 steps:
+    # e_zi,x = 0.01 * 0.1 * (0 + 1 + 2 + 3) = 0.006, e_zi,y = 0.01 * 0.2 * 6 = 0.012.
+    pi = PiTtc()
+    for k in range(4):
+        pi.step(k * TS, TS, pi_u(ref=(2.0 + 0.1 * k, -1.0), pos=(2.0, -1.0 - 0.2 * k), phi=3.0))
+    assert pi.get_state()["ezi"] == approx([0.006, 0.012], abs=1e-15)
+    # A reference at the robot (e = 0, d = d0 = 0.05): the dead zone, the integral is unused.
+    wl, wd = pi.outputs(0.04, pi_u(ref=(2.0, -1.0), pos=(2.0, -1.0), phi=3.0))
+    assert wl == approx(A_PHI * 300.0) and wd == approx(-A_PHI * 300.0)
+
+
+def test_pi_state_round_trip():
+    a = PiTtc()
+    for k in range(5):
+        a.step(k * TS, TS, pi_u(ref=(0.3 * k, 1.0), pos=(0.1, 0.2 * k), phi=0.4))
+    # e_zi = 0.01 * (sum(0.3 k - 0.1), sum(1 - 0.2 k)) over k = 0..4 = 0.01 * (2.5, 3.0)
+    saved = a.get_state()
+    b = PiTtc()
+    b.set_state(saved)
+    assert b.get_state() == saved == {"ezi": approx([0.025, 0.03], abs=1e-15)}
+    u = pi_u(ref=(1.0, 1.5), phi_ref=0.2, pos=(0.5, 0.5), phi=0.1)
+    assert b.outputs(0.05, u) == a.outputs(0.05, u)
+    b.step(0.05, TS, u)
+    a.step(0.05, TS, u)
+    assert b.get_state() == a.get_state()
+
+
+def test_pi_dead_zone_uses_both_components_of_the_desired_speed():
+    # v* = (0, 0.2): |v*| = 0.2, d = 0.05 - 0.02 = 0.03 as for v* = (0.2, 0).
+    # e = (0.035, 0): outside, gain = 6 (0.035 - 0.03)/0.035 = 6/7, v_z = (0.03, 0.2).
+    u = pi_u(ref=(0.035, 0.0), phi_ref=0.5, v_ref=(0.0, 0.2), phi=0.4)
+    wl, wd = PiTtc().outputs(0.0, u)
+    speed, dphi = math.hypot(0.03, 0.2), (math.atan2(0.2, 0.03) - 0.4) / TS
+    assert wl == approx(A_V * speed - A_PHI * dphi) and wd == approx(A_V * speed + A_PHI * dphi)
+    # v* = (0.12, 0.16), |v*| = 0.2 again: e = (0, 0.025) is inside (0.025 <= 0.03).
+    u = pi_u(ref=(0.0, 0.025), phi_ref=0.5, v_ref=(0.12, 0.16), phi=0.4)
+    wl, wd = PiTtc().outputs(0.0, u)
+    assert wl == approx(A_V * 0.2 - A_PHI * 10.0) and wd == approx(A_V * 0.2 + A_PHI * 10.0)
+
+
 def test_pi_heading_wraps_across_pi():
     # Dead zone: phi* - phi = (pi - 0.1) - (-pi + 0.1) = 2 pi - 0.2 -> wrapped -0.2.
     u = pi_u(phi_ref=math.pi - 0.1, phi=-math.pi + 0.1)
@@ -143,6 +201,23 @@ def test_pi_heading_wraps_across_pi():
 def test_pi_step_checks_step_size():
     with pytest.raises(ValueError, match="T_s"):
         PiTtc().step(0.0, 0.02, pi_u())
+
+
+def test_pi_step_size_tolerance_is_relative_and_inclusive():
+    # |dt - T_s| <= 1e-9 T_s is accepted (round-off of t0 + k h), beyond it is refused.
+    # T_s = 1e9 / 2^36 s makes 1e-9 T_s = 2^-36 exact in binary, so the bound itself is hit.
+    ts = 1e9 / 2.0**36
+    pi = PiTtc(PiParams(T_s=ts))
+    for dt in (ts, ts + 2.0**-36, ts - 2.0**-36):
+        pi.step(0.0, dt, pi_u())
+    for dt in (ts + 2.0**-35, ts - 2.0**-35, ts * (1.0 + 1e-7)):
+        with pytest.raises(ValueError, match="T_s"):
+            pi.step(0.0, dt, pi_u())
+    # the paper's T_s = 0.01: a relative 1e-7 is refused, (k+1) h - k h is accepted.
+    with pytest.raises(ValueError, match="T_s"):
+        PiTtc().step(0.0, 0.01 * (1.0 + 1e-7), pi_u())
+    for k in (1, 999, 3499):
+        PiTtc().step(k * TS, (k + 1) * TS - k * TS, pi_u())
 
 
 def test_pi_other_sampling_time():

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
+from scipy.stats import chi2
 
 from plant.diff_drive import DiffDrive, DiffDriveParams
 
@@ -29,6 +30,11 @@ def test_defaults_are_the_papers():
     assert (p.r, p.b, p.x0, p.y0) == (0.06, 0.15, 1.85, 4.3)
     assert p.phi0 == -3.0 * math.pi / 4.0
     assert p.sigma_xy == 0.01 and p.sigma_phi == pytest.approx(math.radians(1.0), rel=1e-15)
+
+
+def test_default_block_starts_at_the_papers_pose():
+    x, y, phi, *_ = DiffDrive().outputs(0.0)
+    assert (x, y, phi) == (1.85, 4.3, -3.0 * math.pi / 4.0)
 
 
 def test_outputs_initial_pose_before_any_step():
@@ -152,19 +158,47 @@ def noise_samples(seed: int, n: int, moving: bool = True) -> np.ndarray:
     return out
 
 
+SIGMA = np.array([0.01, 0.01, math.radians(1.0)])  # the paper: 1 cm on x, y, 1 degree on phi
+ALPHA = 1e-6  # chance that a correct generator with another seed fails a bound below
+
+
+def sigma_consistent(e: np.ndarray, sigma: float) -> bool:
+    """Zero-mean normal samples of std sigma: sum(e^2)/sigma^2 ~ chi2(n). True if inside the
+    two-sided 1 - ALPHA interval (n = 100,000: sigma known to about +-1.1 %)."""
+    lo, hi = chi2.ppf([ALPHA / 2.0, 1.0 - ALPHA / 2.0], len(e))
+    return bool(lo < float(np.sum(e * e)) / sigma**2 < hi)
+
+
 def test_noise_statistics():
-    n = 20000
+    n = 100_000
     e = noise_samples(seed=42, n=n)
-    sig = np.array([0.01, 0.01, math.radians(1.0)])
-    # mean within 5 standard errors, std within 5 % (standard error of the std ~ 0.5 %).
-    assert np.all(np.abs(e.mean(axis=0)) < 5.0 * sig / math.sqrt(n))
-    assert e.std(axis=0) == pytest.approx(sig, rel=0.05)
+    # mean within 5 standard errors (sigma / sqrt(n))
+    assert np.all(np.abs(e.mean(axis=0)) < 5.0 * SIGMA / math.sqrt(n))
+    for j in range(3):
+        assert sigma_consistent(e[:, j], SIGMA[j])
+        # the bound has the power asked of it: a sigma 3 % too large or too small fails
+        assert not sigma_consistent(1.03 * e[:, j], SIGMA[j])
+        assert not sigma_consistent(0.97 * e[:, j], SIGMA[j])
     # white: the three channels are uncorrelated and a sample does not predict the next
     c = np.corrcoef(e.T)
     assert np.all(np.abs(c[np.triu_indices(3, 1)]) < 5.0 / math.sqrt(n))
     for j in range(3):
         lag1 = np.corrcoef(e[:-1, j], e[1:, j])[0, 1]
         assert abs(lag1) < 5.0 / math.sqrt(n)
+
+
+def test_noise_is_the_seeded_pcg64_stream():
+    # The documented generator (DiffDriveParams.seed: numpy PCG64): numpy's own
+    # default_rng(seed) gives the expected noise, one standard normal triple (x, y, phi) per
+    # step, the first at reset, scaled by (sigma_xy, sigma_xy, sigma_phi), added to the pose.
+    z = np.random.default_rng(17).standard_normal((200, 3))
+    e = noise_samples(seed=17, n=200)
+    assert np.allclose(e, z * SIGMA, rtol=0.0, atol=1e-15)
+    # other sigmas scale the same draws
+    blk = robot(seed=17, sigma_xy=0.5, sigma_phi=0.25)
+    x, y, phi, xm, ym, phim = blk.outputs(0.0)
+    assert (xm - x, ym - y, phim - phi) == pytest.approx(tuple(z[0] * (0.5, 0.5, 0.25)),
+                                                           rel=0.0, abs=1e-15)
 
 
 def test_noise_free_measurement_equals_true_pose():

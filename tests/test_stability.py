@@ -48,7 +48,17 @@ def test_continuous_ti_crit_is_routh_closed_form(kw: dict) -> None:
     # tau Ti s^3 + Ti s^2 + K Ti s + K: Routh needs Ti * K Ti > tau Ti * K, i.e. Ti > tau.
     p = replace(P, **kw)
     assert sm.ti_crit(p, sm.position_loop_continuous) == pytest.approx(p.tau, rel=1e-8)
-    assert sm.ti_crit_routh(p) == p.tau
+    # The closed form against the hand polynomial: numpy's roots and the Routh array's first
+    # column (a3, a2, (a2 a1 - a3 a0)/a2, a0) count the same right-half-plane poles, two just
+    # below it and none just above it.
+    ti_c = sm.ti_crit_routh(p)
+    for factor, n_unstable in ((0.5, 2), (0.999, 2), (1.001, 0), (3.0, 0)):
+        ti = factor * ti_c
+        a3, a2, a1, a0 = p.tau * ti, ti, p.K * ti, p.K
+        col = [a3, a2, (a2 * a1 - a3 * a0) / a2, a0]
+        sign_changes = sum(1 for u, v in zip(col, col[1:]) if u * v < 0)
+        rhp = sum(1 for z in np.roots([a3, a2, a1, a0]) if z.real > 0)
+        assert sign_changes == rhp == n_unstable, (factor, ti)
     # At Ti = tau the poles sit on the imaginary axis at +-j sqrt(K/tau).
     poles = sm.closed_loop_poles(sm.position_loop_continuous(p.with_ti(p.tau)))
     w = max(abs(z.imag) for z in poles)
