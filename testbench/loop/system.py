@@ -128,6 +128,15 @@ def _targets(key: str, controller: str) -> str | None:
     raise SettingError(key, f"unknown block '{block}' (blocks: {names})")
 
 
+def applies_to(key: str, controller: str) -> bool:
+    """Whether a 'block.param' key sets a parameter in a run with this controller."""
+    comp = _targets(key, controller)
+    if comp is None:
+        return False
+    cls = TTC_CLASSES[controller] if comp == "ttc" else BLOCKS[comp]
+    return key.split(".", 1)[1] in {f.name for f in dataclasses.fields(cls.Params)}
+
+
 def check_settings(settings: dict[str, Any], controllers: list[str]) -> None:
     """Every key must name a parameter of at least one selected run's block."""
     for key in settings:
@@ -203,5 +212,5 @@ def _apply(values: dict[str, dict[str, Any]], settings: dict[str, Any], controll
         values.setdefault(comp, {})[name] = _convert(key, fields[name], raw)
 
 
-__all__ = ["Component", "System", "SettingError", "build_system", "parse_settings",
-           "check_settings"]
+__all__ = ["Component", "System", "SettingError", "applies_to", "build_system",
+           "parse_settings", "check_settings"]
