@@ -15,7 +15,7 @@ from controllers.combiner import CcParams, Combiner
 from controllers.fuzzy_ttc import FlcParams, FuzzyTtc
 from controllers.oac import Oac, OacParams
 from controllers.pi_ttc import PiParams, PiTtc
-from plant.obstacle_sensor import ObstacleSensor, SensorParams
+from plant.obstacle_sensor import ObstacleSensor, SensorParams, obstacle_centres, parse_obstacles
 from plant.saturation import Saturation, SaturationParams
 
 A_V, A_PHI, TS = 66.68, 9.335, 0.01
@@ -411,6 +411,45 @@ def test_sensor_nothing_in_sight():
     assert Oac().outputs(0.0, (d, 0.0)) == (0.0,)
 
 
+def test_sensor_robot_away_from_the_origin():
+    # Robot at (1, 2) heading 0.5; obstacle centre (4, 6), r 0.35: centre distance 5,
+    # gap 5 - 0.35 - 0.15 = 4.5, bearing atan2(4, 3) - 0.5.
+    s = sensor("4 6 0.35 0 0")
+    assert s.outputs(0.0, (1.0, 2.0, 0.5)) == approx((4.5, math.atan2(4.0, 3.0) - 0.5))
+    # Robot at (-2, 3), obstacle (-5, -1) moving (0.5, 1) m/s: at t = 2 the centre is
+    # (-4, 1), offset (-2, -2): gap sqrt(8) - 0.5, bearing -3 pi/4 - (-0.25).
+    s = sensor("-5 -1 0.35 0.5 1")
+    d, bearing = s.outputs(2.0, (-2.0, 3.0, -0.25))
+    assert d == approx(math.sqrt(8.0) - 0.5) and bearing == approx(-0.75 * math.pi + 0.25)
+
+
+def test_sensor_tie_reports_the_first_listed_obstacle():
+    # Two obstacles at the same gap 1.35 (ahead and to the left): the first listed wins.
+    assert sensor("2 0 0.5 0 0; 0 2 0.5 0 0").outputs(0.0, (0.0, 0.0, 0.0)) == \
+        approx((1.35, 0.0))
+    assert sensor("0 2 0.5 0 0; 2 0 0.5 0 0").outputs(0.0, (0.0, 0.0, 0.0)) == \
+        approx((1.35, math.pi / 2))
+
+
+def test_sensor_default_sees_nothing():
+    # No obstacles: the gap is NOTHING_IN_SIGHT_M and the bearing 0 (dead ahead).
+    assert ObstacleSensor().outputs(0.0, (1.0, 2.0, 3.0)) == (1.0e6, 0.0)
+    assert ObstacleSensor().params.b == 0.15
+
+
+def test_obstacle_centres_move_with_constant_velocity():
+    obstacles = parse_obstacles("1 2 0.3 0.5 -0.25; -1 0 0.1 0 0")
+    assert obstacle_centres(obstacles, 0.0) == [(1.0, 2.0), (-1.0, 0.0)]
+    assert obstacle_centres(obstacles, 4.0) == [(3.0, 1.0), (-1.0, 0.0)]  # exact in binary
+
+
 def test_sensor_rejects_bad_radius():
     with pytest.raises(ValueError, match="radius"):
         sensor("1 1 -0.2 0 0")
+    for text, message in (("1 1 0 0 0", "SensorParams.obstacles: radius 0.0 must be > 0"),
+                          ("1 1 0.5 0 0; 2 2 -0.5 9 9",
+                           "SensorParams.obstacles: radius -0.5 must be > 0"),
+                          ("1 1 0.5", "SensorParams.obstacles: '1 1 0.5' needs 5 numbers")):
+        with pytest.raises(ValueError) as err:
+            sensor(text)
+        assert str(err.value) == message

@@ -1,14 +1,15 @@
 #!/usr/bin/env bash
 # Mutation testing of controllers/ and plant/ with mutmut (docs/mutation.md). Not run in CI.
 #
-#   tools/mutation.sh              every mutant (about 3 minutes on 2 cores), then the score
+#   tools/mutation.sh              every mutant (about two minutes on 2 cores), then the score
 #   tools/mutation.sh NAME ...     only these mutants (names as `mutmut results` prints them)
 #   tools/mutation.sh --score      only the per-module score of the last run
 #
 # Configuration: [tool.mutmut] in pyproject.toml (the mutated folders and the fast unit tests
 # that run against each mutant). Working copies go to mutants/ (git-ignored). One child
 # process by default (the machine is shared); MUTMUT_CHILDREN=N to change it.
-# Survivors named in the "Equivalent mutants" table of docs/mutation.md count as equivalent.
+# Survivors named in the "Equivalent mutants" table of docs/mutation.md count as equivalent;
+# the exit status is 1 if any other mutant survived.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
@@ -40,4 +41,5 @@ for module in sorted(count):
     other = sum(v for k, v in c.items() if k not in cols)
     print(f"{module:32}" + "".join(f"{c[k]:>11}" for k in cols) + f"{other:>11}")
 print("survivors not listed as equivalent:", *left or ["none"], sep="\n  ")
+sys.exit(1 if left else 0)
 '
