@@ -113,10 +113,12 @@ TESTBENCH = ROOT / "testbench"
 MAY_IMPORT = {
     "cosim": set(),
     "scenarios": set(),
+    "parallel": set(),
     "loop": {"cosim", "scenarios", "controllers", "plant"},
-    "experiments": {"cosim", "scenarios", "loop", "fmus"},
+    "experiments": {"cosim", "scenarios", "loop", "parallel", "fmus"},
     "analysis": {"cosim", "scenarios", "loop", "experiments", "fmus"},
     "report": {"cosim", "scenarios", "loop", "experiments", "analysis"},
+    "sweep": {"cosim", "scenarios", "loop", "experiments", "parallel", "report", "fmus"},
 }
 TOP_LEVEL_ENTRIES = {"__init__.py", "run.py", "stability.py", "bench.py"}
 

@@ -13,9 +13,12 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
+from .dask_security import LOOPBACK_HOST
 from .outcome import Outcome
 
 RETRIES = 1  # runs of a task beyond the first when its worker dies
+CONNECT_TIMEOUT = "5s"
+HTTP_ROUTES = ["distributed.http.health"]  # a scheduler that does not answer by then is unreachable
 
 
 class DaskPool:
@@ -38,13 +41,20 @@ class DaskPool:
         from distributed import Client, LocalCluster
 
         if self._local is not None:
-            with dask.config.set({"distributed.scheduler.allowed-failures": RETRIES}):
+            # The scheduler always serves HTTP (on its host, here loopback); with the
+            # dashboard off, keep only its health check.
+            with dask.config.set({"distributed.scheduler.allowed-failures": RETRIES,
+                                  "distributed.scheduler.http.routes": HTTP_ROUTES,
+                                  "distributed.worker.http.routes": HTTP_ROUTES}):
+                # Loopback only, no dashboards: nobody else can send this cluster tasks.
                 self._cluster = LocalCluster(n_workers=self._local, threads_per_worker=1,
-                                             processes=True, dashboard_address=None,
-                                             silence_logs=50)
+                                             processes=True, host=LOOPBACK_HOST,
+                                             dashboard_address=None,
+                                             worker_dashboard_address=None, silence_logs=50)
             self._client = Client(self._cluster)
         else:
-            self._client = Client(self._address, security=self._security, timeout="10s")
+            self._client = Client(self._address, security=self._security,
+                                  timeout=CONNECT_TIMEOUT)
         self.address = self._client.scheduler.address
         return self
 

@@ -30,6 +30,11 @@ def _parser() -> argparse.ArgumentParser:
                        help="run on the Dask scheduler at ADDRESS (tcp://host:8786, tls://...)")
     where.add_argument("--dask-local", type=int, default=None, metavar="N",
                        help="start a Dask LocalCluster of N worker processes on loopback")
+    p.add_argument("--dask-tls", nargs=3, metavar=("CA", "CERT", "KEY"), default=None,
+                   help="mutual TLS to a tls:// scheduler: CA file, client certificate, key")
+    p.add_argument("--dask-insecure-plaintext", action="store_true",
+                   help="allow plain tcp:// to a scheduler that is not on this machine "
+                        "(anyone on that network can then run code as you)")
     p.add_argument("--resume", action="store_true",
                    help="skip the runs already in --out (same grid only)")
     p.add_argument("--engine", choices=("direct", "fmpy", "libcosim"), default=None,
@@ -75,10 +80,20 @@ def _check_out(out: Path, grid: Grid, resume: bool) -> RunStore:
 
 
 def _pool(args: argparse.Namespace) -> Any:
+    if args.dask_tls is not None and args.dask is None:
+        raise BadInput("--dask-tls: only with --dask tls://HOST:PORT")
     if args.dask is not None or args.dask_local is not None:
         from ..parallel.dask_pool import DaskPool
+        from ..parallel.dask_security import check_address, security
 
-        return DaskPool(address=args.dask, local_workers=args.dask_local)
+        if args.dask_tls is not None:
+            for f in args.dask_tls:
+                if not Path(f).is_file():
+                    raise BadInput(f"--dask-tls: {f}: file not found")
+        address = None if args.dask is None else check_address(
+            args.dask, args.dask_tls, args.dask_insecure_plaintext)
+        return DaskPool(address=address, local_workers=args.dask_local,
+                        security=security(args.dask_tls))
     from ..parallel.local_pool import LocalPool
 
     jobs = args.jobs if args.jobs is not None else (os.cpu_count() or 1)
