@@ -44,6 +44,7 @@ from __future__ import annotations
 import ctypes
 import math
 import os
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -55,6 +56,7 @@ from libcosimpy.CosimObserver import CosimObserver
 from libcosimpy.CosimSlave import CosimLocalSlave
 
 from . import pythonfmu_exit
+from .master import startup_error
 
 __all__ = ["run_libcosim"]
 
@@ -158,7 +160,8 @@ def run_libcosim(
     is the value used during that step, i.e. the source's output at t_{k-1}. The module
     docstring gives the exact order of steps and transfers, and what index 0 of an input means.
 
-    Raises ValueError for unknown components or variables and bad arguments, and RuntimeError
+    Raises ValueError for unknown components or variables and bad arguments (and its
+    FmuStartupError for an FMU that says why it cannot start on this host), and RuntimeError
     if an FMU fails to load, initialise or step (the message names the component).
     """
     if not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
@@ -211,9 +214,16 @@ def _add_slaves(ex: CosimExecution, fmus: dict[str, str],
     for name, path in fmus.items():
         if not os.path.isfile(path):
             raise ValueError(f"component {name!r}: FMU file {path!r} does not exist")
-        slave = CosimLocalSlave(os.fspath(path), name)
+        log_output_level(CosimLogLevel.FATAL)  # a failed load's reason is in the error below
+        try:
+            slave = CosimLocalSlave(os.fspath(path), name)
+        finally:
+            log_output_level(CosimLogLevel.WARNING)
         if not slave.ptr():
             msg = get_last_error_message()
+            startup = startup_error(name, Path(path), [msg])  # the FMU's own reason: bad setup
+            if startup is not None:
+                raise startup
             raise RuntimeError(f"component {name!r}: libcosim cannot load {path!r}: {msg}")
         slaves.append(slave)
         idx = ex.add_local_slave(slave)

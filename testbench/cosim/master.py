@@ -19,6 +19,7 @@ Algorithms:
 from __future__ import annotations
 
 import ctypes
+import re
 import tempfile
 import time
 import zipfile
@@ -51,6 +52,25 @@ class _Failed(Exception):
 
 class StructureError(ValueError):
     """The system structure is inconsistent with its FMUs (caught before the run)."""
+
+
+class FmuStartupError(StructureError):
+    """An FMU cannot start on this host and said why (bad setup: exit 2, like bad input)."""
+
+
+# Our FMUs (fmus/startup.py) fail fmi2Instantiate with this exception, whose one line
+# pythonfmu logs as its fmi2Fatal message (and libcosim passes on as its last error).
+_STARTUP_REASON = re.compile(r"FmuStartupError: (.+)")
+
+
+def startup_error(name: str, fmu: Path, log: list[str]) -> FmuStartupError | None:
+    """The FMU's own reason why it cannot start, found in its log messages, or None."""
+    for message in reversed(log):
+        found = _STARTUP_REASON.search(" ".join(message.split()))
+        if found is not None:
+            return FmuStartupError(f"FMU {name!r} ({fmu.name}) cannot start on this host: "
+                                   f"{found.group(1)}")
+    return None
 
 
 @dataclass
@@ -195,6 +215,22 @@ def _check_binary(name: str, fmu: Path, md: Any) -> None:
                              f"({lib}; platforms in it: {', '.join(found)})")
 
 
+def _check_pythonfmu_resources(name: str, fmu: Path, md: Any) -> None:
+    """A pythonfmu FMU names its entry script in resources/slavemodule.txt; without the two
+    files pythonfmu 0.7.0 crashes the host in fmi2Instantiate (a NULL call), so refuse it."""
+    if not (md.generationTool or "").startswith("PythonFMU"):
+        return
+    with zipfile.ZipFile(fmu) as z:
+        names = set(z.namelist())
+        entry = (z.read("resources/slavemodule.txt").decode(errors="replace").strip()
+                 if "resources/slavemodule.txt" in names else "")
+    missing = ("resources/slavemodule.txt" if not entry else
+               f"resources/{entry}.py" if f"resources/{entry}.py" not in names else None)
+    if missing:
+        raise StructureError(f"component {name!r}: {fmu} is damaged: {missing} is missing "
+                             "(get a fresh copy or rebuild it: python -m fmus.build)")
+
+
 def validate_structure(structure: SystemStructure) -> dict[str, Any]:
     """Model description of every component, once the FMUs, their binaries, connections
     and parameters have been checked against each other (StructureError otherwise)."""
@@ -210,6 +246,7 @@ def validate_structure(structure: SystemStructure) -> dict[str, Any]:
         except Exception as exc:  # noqa: BLE001 - fmpy raises several kinds
             raise StructureError(f"component {comp.name!r}: {comp.fmu}: {exc}") from None
         _check_binary(comp.name, comp.fmu, mds[comp.name])
+        _check_pythonfmu_resources(comp.name, comp.fmu, mds[comp.name])
     check_structure(structure, mds)
     check_parameters(structure, mds)
     return mds
@@ -258,6 +295,9 @@ class FmpyMaster:
                     instances[comp.name] = self._instantiate_one(comp.name, comp.fmu, callbacks)
                 except Exception as exc:  # noqa: BLE001 - fmpy raises plain Exception here
                     self._free(instances)
+                    startup = startup_error(comp.name, comp.fmu, _LOGS.get(comp.name, []))
+                    if startup is not None:
+                        raise startup from None
                     log = "; ".join(_LOGS.get(comp.name, [])[-3:])
                     raise MasterError(f"FMU {comp.name!r} failed at instantiation: {exc}"
                                       + (f" | FMU log: {log}" if log else "")) from None

@@ -14,7 +14,8 @@
  * vr=value, fmi2ExitInitializationMode, then N_STEPS times fmi2DoStep(k*h, h)
  * followed by one CSV line "t,v1,v2,..." on stdout (t = (k+1)*h, values of the
  * --print Real value references), fmi2Terminate, fmi2FreeInstance, dlclose.
- * Exit status is 0 only if every FMI call returned fmi2OK (2: usage/loading error,
+ * Exit status is 0 only if every FMI call returned fmi2OK (2: usage/loading error or
+ * a failed fmi2Instantiate, whose last line repeats the first error the FMU logged;
  * 3: an FMI call did not return fmi2OK).
  *
  * pythonfmu FMUs do not link libpython: the libpython symbols must already be
@@ -70,16 +71,28 @@ static const char *status_name(fmi2Status s)
     return (s >= fmi2OK && s <= fmi2Pending) ? names[s] : "?";
 }
 
+/* The first message the FMU logged with fmi2Error or worse: the reason of a failed call. */
+static char first_error[4096];
+
 static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status,
                    fmi2String category, fmi2String message, ...)
 {
+    char text[sizeof first_error];
     va_list args;
     (void)env;
-    fprintf(stderr, "[%s] %s (%s): ", status_name(status), instance ? instance : "?", category ? category : "");
     va_start(args, message);
-    vfprintf(stderr, message ? message : "", args);
+    vsnprintf(text, sizeof text, message ? message : "", args);
     va_end(args);
-    fputc('\n', stderr);
+    fprintf(stderr, "[%s] %s (%s): %s\n", status_name(status), instance ? instance : "?",
+            category ? category : "", text);
+    if (status >= fmi2Error && !first_error[0]) snprintf(first_error, sizeof first_error, "%s", text);
+}
+
+/* Every exit is _exit after a flush: once pythonfmu is loaded, exit() may abort (see the end of main). */
+static void leave(int status)
+{
+    fflush(NULL);
+    _exit(status);
 }
 
 static void die(const char *fmt, ...)
@@ -90,7 +103,7 @@ static void die(const char *fmt, ...)
     vfprintf(stderr, fmt, args);
     va_end(args);
     fputc('\n', stderr);
-    exit(2);
+    leave(2);
 }
 
 #define CHECK(call)                                                                     \
@@ -98,7 +111,7 @@ static void die(const char *fmt, ...)
         fmi2Status st_ = (call);                                                        \
         if (st_ != fmi2OK) {                                                            \
             fprintf(stderr, "fmu_host: %s returned fmi2%s\n", #call, status_name(st_)); \
-            exit(3);                                                                    \
+            leave(3);                                                                   \
         }                                                                               \
     } while (0)
 
@@ -152,6 +165,32 @@ static size_t parse_vrs(const char *list, fmi2ValueReference *out, size_t max)
 
 #define MAX_VARS 1024
 
+/* The command line: the Reals to set (vr=value) and the value references to print. */
+typedef struct {
+    fmi2ValueReference set_vr[MAX_VARS], print_vr[MAX_VARS];
+    fmi2Real set_val[MAX_VARS];
+    size_t n_set, n_print;
+} Args;
+
+static void parse_args(int argc, char **argv, Args *a)
+{
+    char *end;
+    for (int i = 5; i < argc; i++) {
+        if (strcmp(argv[i], "--print") == 0) {
+            if (++i >= argc) die("--print needs a list of value references");
+            a->n_print = parse_vrs(argv[i], a->print_vr, MAX_VARS);
+            continue;
+        }
+        char *eq = strchr(argv[i], '=');
+        if (!eq || a->n_set == MAX_VARS) die("bad argument '%s' (expected vr=value)", argv[i]);
+        a->set_vr[a->n_set] = (fmi2ValueReference)strtoul(argv[i], &end, 10);
+        if (end != eq) die("bad value reference in '%s'", argv[i]);
+        a->set_val[a->n_set] = strtod(eq + 1, &end);
+        if (*end || end == eq + 1) die("bad value in '%s'", argv[i]);
+        a->n_set++;
+    }
+}
+
 int main(int argc, char **argv)
 {
     if (argc < 5) {
@@ -167,24 +206,9 @@ int main(int argc, char **argv)
     if (*end || !(h > 0)) die("bad STEP_SIZE '%s'", argv[3]);
     long n_steps = strtol(argv[4], &end, 10);
     if (*end || n_steps < 0) die("bad N_STEPS '%s'", argv[4]);
-
-    static fmi2ValueReference set_vr[MAX_VARS], print_vr[MAX_VARS];
-    static fmi2Real set_val[MAX_VARS], print_val[MAX_VARS];
-    size_t n_set = 0, n_print = 0;
-    for (int i = 5; i < argc; i++) {
-        if (strcmp(argv[i], "--print") == 0) {
-            if (++i >= argc) die("--print needs a list of value references");
-            n_print = parse_vrs(argv[i], print_vr, MAX_VARS);
-            continue;
-        }
-        char *eq = strchr(argv[i], '=');
-        if (!eq || n_set == MAX_VARS) die("bad argument '%s' (expected vr=value)", argv[i]);
-        set_vr[n_set] = (fmi2ValueReference)strtoul(argv[i], &end, 10);
-        if (end != eq) die("bad value reference in '%s'", argv[i]);
-        set_val[n_set] = strtod(eq + 1, &end);
-        if (*end || end == eq + 1) die("bad value in '%s'", argv[i]);
-        n_set++;
-    }
+    static Args a;
+    parse_args(argc, argv, &a);
+    static fmi2Real print_val[MAX_VARS];
 
     char lib_path[2 * PATH_MAX], resources[2 * PATH_MAX], uri[6 * PATH_MAX + 8];
     if (snprintf(lib_path, sizeof lib_path, "%s/binaries/linux64/%s.so", dir, model_id) >= (int)sizeof lib_path ||
@@ -214,18 +238,19 @@ int main(int argc, char **argv)
     char *guid = read_guid(dir);
     fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
     fmi2Component c = instantiate(model_id, fmi2CoSimulation, guid, uri, &callbacks, 0, 1);
-    if (!c) die("fmi2Instantiate failed (guid %s, resources %s)", guid, uri);
+    if (!c && first_error[0]) die("%s: fmi2Instantiate failed: %s", model_id, first_error);
+    if (!c) die("%s: fmi2Instantiate failed and logged no reason (guid %s, resources %s)", model_id, guid, uri);
 
     CHECK(setup(c, 0, 0.0, 0.0, 0, 0.0));
     CHECK(enter_init(c));
-    if (n_set) CHECK(set_real(c, set_vr, n_set, set_val));
+    if (a.n_set) CHECK(set_real(c, a.set_vr, a.n_set, a.set_val));
     CHECK(exit_init(c));
 
     for (long k = 0; k < n_steps; k++) {
         CHECK(do_step(c, (double)k * h, h, 1));
-        if (n_print) CHECK(get_real(c, print_vr, n_print, print_val));
+        if (a.n_print) CHECK(get_real(c, a.print_vr, a.n_print, print_val));
         printf("%.17g", (double)(k + 1) * h);
-        for (size_t i = 0; i < n_print; i++) printf(",%.17g", print_val[i]);
+        for (size_t i = 0; i < a.n_print; i++) printf(",%.17g", print_val[i]);
         putchar('\n');
     }
     fflush(stdout);

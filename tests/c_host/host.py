@@ -105,6 +105,28 @@ def run_c_host(
     unzipped FMU and the compiled host; ``extra_pythonpath`` goes to :func:`embedding_env`.
     Raises RuntimeError with the host's stderr on a non-zero exit status.
     """
+    res = run_c_host_process(fmu_path, model_identifier, step, n, sets, prints, workdir, timeout,
+                             extra_pythonpath)
+    if res.returncode != 0:
+        raise RuntimeError(
+            f"fmu_host exited with {res.returncode}\ncmd: {res.args}\nstderr:\n{res.stderr}"
+        )
+    return [[float(x) for x in line.split(",")] for line in res.stdout.splitlines() if line.strip()]
+
+
+def run_c_host_process(
+    fmu_path: str | os.PathLike[str],
+    model_identifier: str,
+    step: float,
+    n: int,
+    sets: dict[int, float],
+    prints: list[int],
+    workdir: str | os.PathLike[str] | None = None,
+    timeout: float = 60.0,
+    extra_pythonpath: list[str] | None = None,
+) -> subprocess.CompletedProcess[str]:
+    """As :func:`run_c_host`, but returns the finished process whatever its exit status (for
+    tests of failures: the host's stderr carries the FMU's log and its own last line)."""
     work = Path(workdir) if workdir is not None else Path(tempfile.mkdtemp(prefix="fmu_host_"))
     work.mkdir(parents=True, exist_ok=True)
     exe = work / "fmu_host"
@@ -118,9 +140,4 @@ def run_c_host(
     if prints:
         args += ["--print", ",".join(str(int(vr)) for vr in prints)]
     env = embedding_env(extra_pythonpath=extra_pythonpath)
-    res = subprocess.run(args, capture_output=True, text=True, timeout=timeout, env=env)
-    if res.returncode != 0:
-        raise RuntimeError(
-            f"fmu_host exited with {res.returncode}\ncmd: {args}\nstderr:\n{res.stderr}"
-        )
-    return [[float(x) for x in line.split(",")] for line in res.stdout.splitlines() if line.strip()]
+    return subprocess.run(args, capture_output=True, text=True, timeout=timeout, env=env)
