@@ -108,7 +108,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--fmu-dir", type=Path, default=Path("build") / "fmus")
     p.add_argument("--out", type=Path, default=Path("results"))
+    p.add_argument("--sweep", action="store_true",
+                   help="sweep throughput instead: runs per second for 1 and 2 local workers "
+                        "and a Dask LocalCluster of 2, and the coordinator's memory")
+    p.add_argument("--runs", type=int, default=24, help="runs per throughput sweep (--sweep)")
     args = p.parse_args(argv)
+    if args.sweep:
+        return _sweep_bench(args.out, args.runs)
 
     from fmus.build import build_all
 
@@ -170,6 +176,67 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "bench.json").write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {args.out / 'bench.json'}")
+    return 0
+
+
+_GRID = """[sweep]
+scenarios = [{scenario!r}]
+controllers = ["pi"]
+seeds = {{ first = 1, count = {n} }}
+engine = "direct"
+"""
+
+
+def _one_sweep(folder: Path, name: str, scenario: str, n: int, executor: list[str]) -> dict:
+    """One `python -m testbench.sweep` in a fresh process; its sweep.json."""
+    import subprocess
+
+    grid = folder / f"{name}.toml"
+    grid.write_text(_GRID.format(scenario=scenario, n=n))
+    out = folder / name
+    res = subprocess.run([sys.executable, "-m", "testbench.sweep", str(grid), "--out", str(out),
+                          "--no-figures", *executor], capture_output=True, text=True)
+    if res.returncode != 0:
+        raise RuntimeError(f"sweep {name} failed: {res.stderr.strip()}")
+    return json.loads((out / "sweep.json").read_text())
+
+
+def _tiny_scenario(folder: Path) -> Path:
+    """Scenario I cut to 0.2 s: runs that cost almost nothing, so the coordinator's own
+    memory per run is what a 1,000-run sweep measures."""
+    base = (Path(__file__).parent / "scenarios" / "scenario_I.toml").as_posix()
+    path = folder / "tiny.toml"
+    path.write_text(f'base = "{base}"\nname = "tiny"\nt_end = 0.2\n')
+    return path
+
+
+def _sweep_bench(out: Path, runs: int) -> int:
+    """Sweep throughput (runs/s from the coordinator's wall time of the runs, workers'
+    start included, a Dask cluster's start not) and coordinator peak RSS, one run each."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="robot_sweep_bench_") as tmp:
+        folder = Path(tmp)
+        rate = {}
+        for name, executor in (("local_1", ["--jobs", "1"]), ("local_2", ["--jobs", "2"]),
+                               ("dask_local_2", ["--dask-local", "2"])):
+            meta = _one_sweep(folder, name, "I", runs, executor)
+            rate[name] = runs / meta["wall_s"]
+            print(f"  {name:<13} {rate[name]:6.2f} runs/s ({runs} runs of Scenario I, direct)",
+                  flush=True)
+        tiny = str(_tiny_scenario(folder))
+        rss = {n: _one_sweep(folder, f"rss_{n}", tiny, n, ["--jobs", "2"])
+               ["coordinator_peak_rss_mb"] for n in (100, 1000)}
+    result = {"runs_per_s": rate, "two_over_one_worker": rate["local_2"] / rate["local_1"],
+              "dask_over_pool_at_2": rate["dask_local_2"] / rate["local_2"],
+              "coordinator_peak_rss_mb": rss, "rss_1000_over_100": rss[1000] / rss[100]}
+    print(f"  2 workers / 1 worker: x{result['two_over_one_worker']:.2f}; Dask / process "
+          f"pool at 2 workers: x{result['dask_over_pool_at_2']:.2f}")
+    print(f"  coordinator peak RSS: {rss[100]:.0f} MB for 100 runs, {rss[1000]:.0f} MB for "
+          f"1000 (x{result['rss_1000_over_100']:.2f})")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "bench_sweep.json").write_text(json.dumps(result, indent=2) + "\n")
+    print(f"wrote {out / 'bench_sweep.json'}")
     return 0
 
 

@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 from .cosim.execute import EngineError
-from .experiments.runner import run_jobs
+from .experiments.runner import RunJob, run_jobs
 from .experiments.summary import summarise
 from .loop.engines import ENGINES, NATIVE_ALGORITHM, RunOptions, check_options
 from .loop.system import SettingError, System, build_system, check_settings, parse_settings
@@ -141,6 +141,43 @@ def _run_ssd(args: argparse.Namespace) -> int:
     return 0
 
 
+def _prepare_out(out: Path) -> None:
+    """The output folders, or one clear line (exit 2) if they cannot be written."""
+    try:
+        (out / "timeseries").mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise ValueError(f"--out {out}: cannot be written ({exc.strerror or exc})") from None
+
+
+def _report_errors(results: list[dict]) -> None:
+    for res in results:
+        s = res["system"]
+        if "error" in res:
+            print(f"error: scenario {s.scenario.name} / {s.controller} / seed {s.seed}: "
+                  f"{res['error']}", file=sys.stderr)
+
+
+def _print_record(rec: dict) -> None:
+    seeds = f"{len(rec.get('seeds', [1]))} seeds" if "seeds" in rec else f"seed {rec['seed']}"
+    if rec["verdict"] == "error":
+        print(f"scenario {rec['scenario']} / {rec['controller']} / {seeds}: ERROR")
+        return
+    print(f"scenario {rec['scenario']} / {rec['controller']} / {seeds}: MSE "
+          f"{_num(rec['mse_cm2'], '.1f')} cm^2, RMSE {_num(rec['rmse_cm'], '.2f')} cm, max "
+          f"{_num(rec['max_error_cm'], '.1f')} cm, clearance "
+          f"{_num(rec['min_clearance_m'], '.3f')} m "
+          f"-> {rec['verdict'].upper()}"
+          + (" (a collision this scenario accepts: a known result)"
+             if rec["collision"] and rec["verdict"] == "pass" else ""))
+    for c in rec["checks"]:
+        if not c["passed"] or "seeds" not in rec:
+            print(f"    {'PASS' if c['passed'] else 'FAIL'} {c['name']}: {c['value']} "
+                  f"(bound {c['bound']}, seed {c['seed']})")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.ssd is not None:
@@ -150,75 +187,60 @@ def main(argv: list[str] | None = None) -> int:
         if opts.engine != "direct":
             _ensure_fmus(systems, opts, args.no_build)
             _check_structures(systems, opts)
+        _prepare_out(args.out)
     except (ScenarioError, SettingError, ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
 
     out: Path = args.out
-    (out / "timeseries").mkdir(parents=True, exist_ok=True)
     if opts.engine != "direct":
         _write_ssp_archives(systems, opts, out)
     workers = max(1, min(args.jobs, len(systems)))
     print(f"{len(systems)} run(s), engine {opts.engine} ({opts.algorithm}), "
           f"{workers} worker(s), output in {out}")
-    results = run_jobs([(s, opts) for s in systems], workers)
+    from .cosim.master import FmuStartupError
 
+    jobs = [RunJob(s, opts, out / "timeseries") for s in systems]
+    for job in jobs:  # the files of an earlier run
+        for old in (f"{job.stem}.csv", f"{job.stem}_partial.csv"):
+            (out / "timeseries" / old).unlink(missing_ok=True)
+    try:
+        results = run_jobs(jobs, workers)
+    except FmuStartupError as exc:  # an FMU cannot start on this host: bad setup
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    _report_errors(results)
     groups: dict[tuple[str, str], list[dict]] = {}
     for res in results:
-        s = res["system"]
-        stem = f"scenario_{s.scenario.name}_{s.controller}_seed{s.seed}"
-        for old in (f"{stem}.csv", f"{stem}_partial.csv"):  # of an earlier run
-            (out / "timeseries" / old).unlink(missing_ok=True)
-        if "recording" in res:
-            res["recording"].write_csv(out / "timeseries" / f"{stem}.csv")
-        else:
-            print(f"error: scenario {s.scenario.name} / {s.controller} / seed {s.seed}: "
-                  f"{res['error']}", file=sys.stderr)
-            if res.get("partial") is not None:
-                res["partial"].write_csv(out / "timeseries" / f"{stem}_partial.csv")
-        groups.setdefault((s.scenario.name, s.controller), []).append(res)
-
+        groups.setdefault((res["system"].scenario.name, res["system"].controller), []).append(res)
     records = [summarise(g, opts) for g in groups.values()]
     (out / "summary.json").write_text(json.dumps(records, indent=2, allow_nan=False) + "\n")
     from .report.table3 import table3_markdown
 
     (out / "table3.md").write_text(table3_markdown(records))
-    status = 0
     for rec in records:
-        seeds = f"{len(rec.get('seeds', [1]))} seeds" if "seeds" in rec else f"seed {rec['seed']}"
-        if rec["verdict"] == "error":
-            print(f"scenario {rec['scenario']} / {rec['controller']} / {seeds}: ERROR")
-            status = 1
-            continue
-        print(f"scenario {rec['scenario']} / {rec['controller']} / {seeds}: MSE "
-              f"{_num(rec['mse_cm2'], '.1f')} cm^2, RMSE {_num(rec['rmse_cm'], '.2f')} cm, max "
-              f"{_num(rec['max_error_cm'], '.1f')} cm, clearance "
-              f"{_num(rec['min_clearance_m'], '.3f')} m "
-              f"-> {rec['verdict'].upper()}"
-              + (" (a collision this scenario accepts: a known result)"
-                 if rec["collision"] and rec["verdict"] == "pass" else ""))
-        for c in rec["checks"]:
-            if not c["passed"] or "seeds" not in rec:
-                print(f"    {'PASS' if c['passed'] else 'FAIL'} {c['name']}: {c['value']} "
-                      f"(bound {c['bound']}, seed {c['seed']})")
-        if rec["verdict"] != "pass":
-            status = 1
+        _print_record(rec)
     if args.figures:
-        _figures(results, out)
+        _figures(jobs, results, out)
     print(f"wrote {out / 'summary.json'}, {out / 'table3.md'}")
-    return status
+    return 0 if all(rec["verdict"] == "pass" for rec in records) else 1
 
 
-def _figures(results: list[dict], out: Path) -> None:
+def _figures(jobs: list[RunJob], results: list[dict], out: Path) -> None:
+    """Paths, errors and wheels of the first seed of each scenario and controller, read
+    back from the time series the workers wrote."""
+    from .cosim.recording import Recording
     from .report.figures import write_figures
 
     by_scenario: dict[str, dict] = {}
-    for res in results:
-        s = res["system"]
-        if "recording" not in res:
+    for job, res in zip(jobs, results):
+        s = job.system
+        if "metrics" not in res:
             continue
         entry = by_scenario.setdefault(s.scenario.name, {"system": s, "runs": {}})
-        entry["runs"].setdefault(s.controller, res["recording"])  # first seed only
+        if s.controller not in entry["runs"]:  # first seed only
+            entry["runs"][s.controller] = Recording.read_csv(job.timeseries_dir /
+                                                             f"{job.stem}.csv")
     for entry in by_scenario.values():
         s = entry["system"]
         write_figures(out / "figures", s.scenario, entry["runs"],

@@ -257,3 +257,24 @@ def test_dask_local_cluster_gives_the_table_of_the_process_pool(tmp_path):
     assert _table(tmp_path / "dask").equals(_table(tmp_path / "pool"))
     meta = json.loads((tmp_path / "dask" / "sweep.json").read_text())
     assert meta["executor"] == "DaskPool" and meta["address"].startswith("tcp://127.0.0.1:")
+
+
+def test_run_seeds_loses_nothing_when_a_worker_dies(tmp_path):
+    out = tmp_path / "o"
+    proc = subprocess.Popen([sys.executable, "-m", "testbench.run", "--engine", "direct",
+                             "--scenario", "I", "--controller", "pi", "--seeds", "8",
+                             "--jobs", "2", "--no-figures", "--out", str(out)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t0 = time.monotonic()
+    while len(list((out / "timeseries").glob("*.csv"))) < 2:
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() - t0 < 120
+        time.sleep(0.02)
+    _workers(proc.pid)[0].kill()
+    stdout, stderr = proc.communicate(timeout=600)
+    assert proc.returncode == 0, stderr
+    assert "Traceback" not in stderr
+    record = json.loads((out / "summary.json").read_text())[0]
+    assert record["seeds"] == list(range(1, 9)) and record["verdict"] == "pass"
+    assert all("error" not in r for r in record["runs"])
+    assert len(list((out / "timeseries").glob("*_seed*.csv"))) == 8

@@ -1,56 +1,76 @@
-"""Runs of the paper's closed loop: one run (recording and metrics, or the error) and a
-list of runs over worker processes, with progress."""
+"""Runs of the paper's closed loop for `python -m testbench.run`: each run in a worker
+writes its own time series and hands back only its metrics, on the crash-safe local
+pool of the sweeps (`testbench/parallel/`), so a dying worker costs one run."""
 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
+from ..cosim.master import FmuStartupError
 from ..loop.engines import EngineError, RunOptions, run_system
 from ..loop.system import System
+from ..parallel.local_pool import LocalPool
 from .metrics import compute_metrics
 from .progress import Progress
 
 
-def run_job(system: System, opts: RunOptions) -> dict:
-    """One co-simulation (in a worker process): recording and metrics, or the error."""
+@dataclass(frozen=True)
+class RunJob:
+    system: System
+    opts: RunOptions
+    timeseries_dir: Path  # the run writes STEM.csv, or STEM_partial.csv if it stopped
+
+    @property
+    def stem(self) -> str:
+        s = self.system
+        return f"scenario_{s.scenario.name}_{s.controller}_seed{s.seed}"
+
+
+def run_and_save(job: RunJob) -> dict[str, Any]:
+    """One co-simulation: its time series to disk; metrics, or the error, back."""
+    system = job.system
     t0 = time.perf_counter()
     try:
-        rec = run_system(system, opts)
+        rec = run_system(system, job.opts)
+    except FmuStartupError as exc:  # this host cannot start an FMU: every run would fail
+        return {"startup_error": str(exc), "wall_s": time.perf_counter() - t0}
     except EngineError as exc:
-        return {"system": system, "error": str(exc), "partial": exc.partial,
-                "wall_s": time.perf_counter() - t0}
+        out: dict[str, Any] = {"error": str(exc), "wall_s": time.perf_counter() - t0}
+        if exc.partial is not None:
+            exc.partial.write_csv(job.timeseries_dir / f"{job.stem}_partial.csv")
+            out["partial"] = len(exc.partial.t)
+        return out
     wall = time.perf_counter() - t0
+    rec.write_csv(job.timeseries_dir / f"{job.stem}.csv")
     m = compute_metrics(rec, system.scenario.obstacles, system.component("plant").params.b)
-    return {"system": system, "recording": rec, "metrics": m, "wall_s": wall}
+    return {"metrics": m, "wall_s": wall}
 
 
-def _label(res: dict) -> str:
-    s = res["system"]
-    return f"{s.scenario.name}/{s.controller}/seed {s.seed}"
+def _label(system: System) -> str:
+    return f"{system.scenario.name}/{system.controller}/seed {system.seed}"
 
 
-def run_jobs(jobs: list[tuple[System, RunOptions]], workers: int) -> list[dict]:
-    """Every job's result, in the order of `jobs`."""
+def run_jobs(jobs: list[RunJob], workers: int) -> list[dict[str, Any]]:
+    """Every job's result ({'system', 'metrics' | 'error', 'wall_s'}), in the order of jobs."""
+    results: list[dict[str, Any] | None] = [None] * len(jobs)
     with Progress(len(jobs)) as progress:
         if workers <= 1 or len(jobs) == 1:
-            results = []
-            for system, opts in jobs:
-                results.append(run_job(system, opts))
-                progress.tick(_label(results[-1]), failed="error" in results[-1])
-            return results
-        import concurrent.futures as cf
-        import multiprocessing as mp
-
-        # spawn: every worker loads the FMUs' shared libraries and interpreter state afresh.
-        with cf.ProcessPoolExecutor(max_workers=workers,
-                                    mp_context=mp.get_context("spawn")) as pool:
-            futures = {pool.submit(run_job, s, o): i for i, (s, o) in enumerate(jobs)}
-            done: dict[int, dict] = {}
-            for fut in cf.as_completed(futures):
-                res = fut.result()
-                done[futures[fut]] = res
-                progress.tick(_label(res), failed="error" in res)
-    return [done[i] for i in range(len(jobs))]
+            for i, job in enumerate(jobs):
+                results[i] = run_and_save(job)
+                progress.tick(_label(job.system), failed="error" in results[i])
+        else:
+            pool = LocalPool(workers)
+            for outcome in pool.map_unordered(run_and_save, enumerate(jobs)):
+                res = outcome.value if outcome.ok else {"error": outcome.error, "wall_s": None}
+                results[outcome.index] = res
+                progress.tick(_label(jobs[outcome.index].system), failed="error" in res)
+    startup = next((r["startup_error"] for r in results if "startup_error" in r), None)
+    if startup is not None:
+        raise FmuStartupError(startup)
+    return [{"system": job.system, **res} for job, res in zip(jobs, results)]
 
 
-__all__ = ["run_job", "run_jobs"]
+__all__ = ["RunJob", "run_and_save", "run_jobs"]
