@@ -16,13 +16,17 @@ class FlcParams:
                        lo=0.0, tunable=True)
     K_omega: float = param(15.0, "rad/s", "weight of the normalised angular velocity K_omega "
                            "(eq. 5)", lo=0.0, tunable=True)
+    distance_scale: float = param(1.0, "1", "scale of the distance sets of Table 1 (VC, N, M, "
+                                  "F): the set breakpoints are multiplied by it "
+                                  "(docs/readings.md R6)", lo=0.0, lo_open=True)
 
 
-def flc_inputs(u: Sequence[float]) -> dict[str, float]:
-    """The three fuzzy inputs from (x*, y*, phi*, x, y, phi): distance, angle, orientation."""
+def flc_inputs(u: Sequence[float], distance_scale: float = 1.0) -> dict[str, float]:
+    """The three fuzzy inputs from (x*, y*, phi*, x, y, phi): distance, angle, orientation.
+    Dividing the distance by `distance_scale` is scaling every distance set by it."""
     x_ref, y_ref, phi_ref, x, y, phi = u
     return {
-        "distance": math.hypot(x_ref - x, y_ref - y),
+        "distance": math.hypot(x_ref - x, y_ref - y) / distance_scale,
         "angle": wrap_angle(math.atan2(y_ref - y, x_ref - x) - phi),
         "orientation": wrap_angle(phi_ref - phi),
     }
@@ -55,8 +59,8 @@ class FuzzyTtc:
         pass
 
     def outputs(self, t: float, u: Sequence[float]) -> tuple[float, float]:
-        v, w = self.fis.evaluate(flc_inputs(u))
         p = self.params
+        v, w = self.fis.evaluate(flc_inputs(u, p.distance_scale))
         return (p.K_v * v - p.K_omega * w, p.K_v * v + p.K_omega * w)
 
     def step(self, t: float, dt: float, u: Sequence[float]) -> None:

@@ -20,6 +20,9 @@ class PiParams:
     a_phi: float = param(9.335, "1", "weight of the heading derivative a_phi (eq. 3)", lo=0.0)
     T_s: float = param(0.01, "s", "sampling time T_s of eq. 4 (must equal the step size)",
                        lo=0.0, lo_open=True)
+    dphi_time_s: float = param(0.0, "s", "time base of the heading term of eq. 4: "
+                               "Delta phi_z = (phi_z - phi) / dphi_time_s; 0 = T_s, as printed "
+                               "(docs/readings.md R1)", lo=0.0)
 
 
 class PiTtc:
@@ -58,6 +61,7 @@ class PiTtc:
 
     def outputs(self, t: float, u: Sequence[float]) -> tuple[float, float]:
         p = self.params
+        t_h = p.T_s if p.dphi_time_s == 0.0 else p.dphi_time_s
         x_ref, y_ref, phi_ref, vx_ref, vy_ref, x, y, phi = u
         ex, ey = x_ref - x, y_ref - y
         e = math.hypot(ex, ey)
@@ -66,10 +70,10 @@ class PiTtc:
             gain = p.Kp * (e - d) / e
             vzx = vx_ref + gain * (ex + self.ezi_x / p.Ti)
             vzy = vy_ref + gain * (ey + self.ezi_y / p.Ti)
-            dphi = wrap_angle(math.atan2(vzy, vzx) - phi) / p.T_s
+            dphi = wrap_angle(math.atan2(vzy, vzx) - phi) / t_h
         else:
             vzx, vzy = vx_ref, vy_ref
-            dphi = wrap_angle(phi_ref - phi) / p.T_s
+            dphi = wrap_angle(phi_ref - phi) / t_h
         speed = math.hypot(vzx, vzy)
         return (p.a_v * speed - p.a_phi * dphi, p.a_v * speed + p.a_phi * dphi)
 

@@ -6,6 +6,7 @@ at the same communication point, over every t_k from 0 to t_end inclusive.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -22,6 +23,12 @@ class Metrics:
     max_error_cm: float
     min_clearance_m: float
     collision: bool
+    # Table 3's third reading of "MSE [cm]": the mean absolute error
+    mae_cm: float = math.nan
+    # C9's "noise in control signals": RMS step-to-step change of the TTC's wheel commands
+    u_noise_rad_s: float = math.nan
+    # share of the steps at which a wheel command sits at the saturation limit
+    saturated_share: float = math.nan
 
 
 def tracking_error_m(rec: Recording) -> np.ndarray:
@@ -38,9 +45,24 @@ def clearance_m(rec: Recording, obstacles: Sequence[Obstacle], body_radius: floa
     return np.min(gaps, axis=0)
 
 
-def compute_metrics(rec: Recording, obstacles: Sequence[Obstacle], body_radius: float) -> Metrics:
+def control_noise(rec: Recording) -> float:
+    """RMS over the run of w(t_k+1) - w(t_k) of both TTC wheel commands (rad/s)."""
+    steps = np.diff(np.column_stack([rec["ttc.wLt"], rec["ttc.wDt"]]), axis=0)
+    return float(np.sqrt(np.mean(steps ** 2))) if len(steps) else 0.0
+
+
+def saturated_share(rec: Recording, w_max: float) -> float:
+    """Share of the t_k at which either saturated wheel command is at +-w_max."""
+    at = np.maximum(np.abs(rec["sat.wL_s"]), np.abs(rec["sat.wD_s"])) >= w_max * (1 - 1e-12)
+    return float(np.mean(at))
+
+
+def compute_metrics(rec: Recording, obstacles: Sequence[Obstacle], body_radius: float,
+                    w_max: float | None = None) -> Metrics:
     e_cm = 100.0 * tracking_error_m(rec)
     mse = float(np.mean(e_cm ** 2))
     clearance = float(np.min(clearance_m(rec, obstacles, body_radius)))
     return Metrics(mse_cm2=mse, rmse_cm=float(np.sqrt(mse)), max_error_cm=float(np.max(e_cm)),
-                   min_clearance_m=clearance, collision=clearance < 0.0)
+                   min_clearance_m=clearance, collision=clearance < 0.0,
+                   mae_cm=float(np.mean(e_cm)), u_noise_rad_s=control_noise(rec),
+                   saturated_share=math.nan if w_max is None else saturated_share(rec, w_max))

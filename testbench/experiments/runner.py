@@ -45,7 +45,8 @@ def run_and_save(job: RunJob) -> dict[str, Any]:
         return out
     wall = time.perf_counter() - t0
     rec.write_csv(job.timeseries_dir / f"{job.stem}.csv")
-    m = compute_metrics(rec, system.scenario.obstacles, system.component("plant").params.b)
+    m = compute_metrics(rec, system.scenario.obstacles, system.component("plant").params.b,
+                        system.component("sat").params.w_max)
     return {"metrics": m, "wall_s": wall}
 
 

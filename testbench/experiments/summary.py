@@ -11,7 +11,8 @@ import numpy as np
 from ..loop.engines import RunOptions
 from .acceptance import check_run
 
-METRICS = ("mse_cm2", "rmse_cm", "max_error_cm", "min_clearance_m")
+METRICS = ("mse_cm2", "rmse_cm", "max_error_cm", "min_clearance_m", "mae_cm", "u_noise_rad_s",
+           "saturated_share")
 
 
 def clean(value: Any) -> Any:

@@ -21,6 +21,7 @@ from plant.obstacle_sensor import ObstacleSensor
 from plant.saturation import Saturation
 
 from ..scenarios.loader import CONTROLLERS, Scenario, ScenarioError
+from . import wiring
 
 # Component name -> block class; "ttc" is the PI or the fuzzy controller.
 TTC_CLASSES = {"pi": PiTtc, "flc": FuzzyTtc}
@@ -130,6 +131,8 @@ def _targets(key: str, controller: str) -> str | None:
 
 def applies_to(key: str, controller: str) -> bool:
     """Whether a 'block.param' key sets a parameter in a run with this controller."""
+    if key.split(".", 1)[0] == "loop":
+        return True  # a loop option applies to every run
     comp = _targets(key, controller)
     if comp is None:
         return False
@@ -138,9 +141,20 @@ def applies_to(key: str, controller: str) -> bool:
 
 
 def check_settings(settings: dict[str, Any], controllers: list[str]) -> None:
-    """Every key must name a parameter of at least one selected run's block."""
+    """Every key must name a parameter of at least one selected run's block (or a loop
+    option, testbench/loop/wiring.py)."""
     for key in settings:
         name = key.split(".", 1)[1]
+        if key.split(".", 1)[0] == "loop":
+            if settings[key] is not None:
+                try:
+                    wiring.check(key, name, settings[key])
+                except wiring.WiringError as exc:
+                    raise SettingError(key, exc.message) from None
+            elif name not in wiring.KEYS:
+                raise SettingError(key, f"unknown loop option '{name}' (options: "
+                                   f"{', '.join(wiring.KEYS)})")
+            continue
         hits = []
         for ctrl in controllers:
             comp = _targets(key, ctrl)
@@ -158,6 +172,7 @@ def build_system(scenario: Scenario, controller: str, seed: int | None = None,
     """Components with the scenario's values, then the scenario's [set], then `settings`."""
     if controller not in TTC_CLASSES:
         raise SettingError("", f"unknown controller {controller!r} (pi or flc)")
+    scenario, loop, settings = _loop_options(scenario, settings or {})
     seed = scenario.seed if seed is None else seed
     x0, y0, phi0 = scenario.start
     values: dict[str, dict[str, Any]] = {
@@ -170,10 +185,11 @@ def build_system(scenario: Scenario, controller: str, seed: int | None = None,
     }
     try:
         check_settings(scenario.settings, list(TTC_CLASSES))
-        _apply(values, scenario.settings, controller)
+        _apply(values, {k: v for k, v in scenario.settings.items()
+                        if not k.startswith("loop.")}, controller)
     except SettingError as exc:  # the scenario file's [set]: name the file and the field
         raise ScenarioError(scenario.path, f"set.{exc.key}", exc.message) from None
-    _apply(values, settings or {}, controller)
+    _apply(values, settings, controller)
     classes = {"ttc": TTC_CLASSES[controller], **BLOCKS}
     # The sensor's body radius follows the plant's unless set explicitly.
     plant_b = values["plant"].get("b", DiffDrive.Params().b)
@@ -192,7 +208,31 @@ def build_system(scenario: Scenario, controller: str, seed: int | None = None,
         except ValueError as exc:
             raise SettingError("", f"block '{name}': {exc}") from None
         components.append(Component(name, cls, params))
-    return System(scenario, controller, seed, tuple(components), tuple(CONNECTIONS[controller]))
+    return System(scenario, controller, seed, tuple(components),
+                  tuple(wiring.rewire(CONNECTIONS[controller], loop)))
+
+
+def _loop_options(scenario: Scenario, settings: dict[str, Any]
+                  ) -> tuple[Scenario, dict[str, Any], dict[str, Any]]:
+    """The loop.* options of the scenario's [set] and of `settings` (these win), the
+    scenario with loop.ts applied, and the block settings left."""
+    try:
+        file_loop, _ = wiring.split(scenario.settings)
+    except wiring.WiringError as exc:
+        raise ScenarioError(scenario.path, f"set.{exc.key}", exc.message) from None
+    try:
+        user_loop, blocks = wiring.split(settings)
+    except wiring.WiringError as exc:
+        raise SettingError(exc.key, exc.message) from None
+    loop = {**file_loop, **user_loop}
+    if "ts" in loop and loop["ts"] != scenario.ts:
+        ts = loop["ts"]
+        n = round(scenario.t_end / ts)
+        if n < 1 or abs(n * ts - scenario.t_end) > 1e-9 * scenario.t_end:
+            raise SettingError("loop.ts", f"{ts!r} s: t_end = {scenario.t_end!r} s is not a "
+                               "whole number of such steps")
+        scenario = dataclasses.replace(scenario, ts=ts)
+    return scenario, loop, blocks
 
 
 def _apply(values: dict[str, dict[str, Any]], settings: dict[str, Any], controller: str) -> None:

@@ -7,7 +7,8 @@ from typing import Any
 
 from ..experiments.stats import mean_ci, wilson
 
-STAT_METRICS = ("mse_cm2", "rmse_cm", "max_error_cm", "min_clearance_m")
+STAT_METRICS = ("mse_cm2", "rmse_cm", "max_error_cm", "min_clearance_m", "mae_cm",
+                "u_noise_rad_s", "saturated_share")
 
 
 def cell_key_columns(axes: list[str]) -> list[str]:

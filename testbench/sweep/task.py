@@ -21,7 +21,8 @@ from ..loop.system import build_system
 from ..scenarios.loader import Scenario, load_scenario
 from .grid import RunSpec
 
-METRIC_COLUMNS = ("mse_cm2", "rmse_cm", "max_error_cm", "min_clearance_m", "collision")
+METRIC_COLUMNS = ("mse_cm2", "rmse_cm", "max_error_cm", "min_clearance_m", "collision",
+                  "mae_cm", "u_noise_rad_s", "saturated_share")
 
 
 @dataclass(frozen=True)
@@ -71,7 +72,8 @@ def execute(task: Task) -> dict[str, Any]:
         series.write_csv(Path(task.timeseries_dir) / f"{name}.csv")
     row = {**_keys(spec), "status": "ok" if rec is not None else "failed", "error": error}
     if rec is not None:
-        m = compute_metrics(rec, scenario.obstacles, system.component("plant").params.b)
+        m = compute_metrics(rec, scenario.obstacles, system.component("plant").params.b,
+                            system.component("sat").params.w_max)
         row.update({k: getattr(m, k) for k in METRIC_COLUMNS})
     else:
         row.update(dict.fromkeys(METRIC_COLUMNS))
