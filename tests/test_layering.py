@@ -114,11 +114,13 @@ MAY_IMPORT = {
     "cosim": set(),
     "scenarios": set(),
     "parallel": set(),
-    "loop": {"cosim", "scenarios", "controllers", "plant"},
+    "loop": {"cosim", "scenarios", "controllers", "plant", "fmus"},
     "experiments": {"cosim", "scenarios", "loop", "parallel", "fmus"},
     "analysis": {"cosim", "scenarios", "loop", "experiments", "fmus"},
     "report": {"cosim", "scenarios", "loop", "experiments", "analysis"},
     "sweep": {"cosim", "scenarios", "loop", "experiments", "parallel", "report", "fmus"},
+    "study": {"cosim", "scenarios", "loop", "experiments", "parallel", "report", "sweep",
+              "fmus"},
 }
 TOP_LEVEL_ENTRIES = {"__init__.py", "run.py", "stability.py", "bench.py"}
 

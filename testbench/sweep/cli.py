@@ -79,7 +79,8 @@ def _check_out(out: Path, grid: Grid, resume: bool) -> RunStore:
     return store
 
 
-def _pool(args: argparse.Namespace) -> Any:
+def make_pool(args: argparse.Namespace) -> Any:
+    """The executor the options ask for: a local pool, a LocalCluster or a scheduler."""
     if args.dask_tls is not None and args.dask is None:
         raise BadInput("--dask-tls: only with --dask tls://HOST:PORT")
     if args.dask is not None or args.dask_local is not None:
@@ -109,7 +110,7 @@ def _prepare(args: argparse.Namespace) -> tuple[Grid, RunStore, Any, Path]:
         raise BadInput(f"--heatmap {' '.join(args.heatmap)}: not axes of {args.grid} "
                        f"(axes: {', '.join(grid.axes) or 'none'})")
     store = _check_out(out, grid, args.resume)
-    pool = _pool(args)
+    pool = make_pool(args)
     if grid.engine != "direct":
         _ensure_fmus(grid, args)
     return grid, store, pool, out
