@@ -32,6 +32,12 @@ FMUS = (
     FmuSpec("DiffDrive", "plant.diff_drive", "DiffDrive",
             "Differential-drive kinematics (eq. 1) with noisy pose measurement"),
 )
-BY_NAME = {s.model_name: s for s in FMUS}
+# Built on request only (`python -m fmus.build Monitor`, `python -m testbench.export`): not
+# part of the loop, it computes the error and clearance inside single-FMU closed loops.
+EXTRA = (
+    FmuSpec("Monitor", "plant.monitor", "Monitor",
+            "Tracking error and obstacle clearance of the robot (for single-FMU closed loops)"),
+)
+BY_NAME = {s.model_name: s for s in (*FMUS, *EXTRA)}
 DEFAULT_STOP_TIME_S = 1.0
 DEFAULT_STEP_SIZE_S = 0.01

@@ -3,6 +3,7 @@
 
 Subpackages, each with one job; imports run one way, top to bottom
 (tests/test_layering.py holds it so):
+  export/       a scenario's controller and closed loop as single FMUs (FMU containers)
   sweep/        grids of runs on a crash-safe pool or Dask, Parquet rows, per-cell statistics
   report/       table3.md, the stability and sweep reports (Jinja2 templates), the figures
   analysis/     the linearised PI loop's stability and its closed-loop validation

@@ -10,6 +10,7 @@ import argparse
 import ctypes
 import json
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -101,6 +102,49 @@ def _simpful_ttc(fis):
     return fs
 
 
+def _loop_cost(master, repeat: int) -> float:
+    """Best step-loop time of an FmpyMaster (not instantiation)."""
+    best = float("inf")
+    for _ in range(repeat):
+        master.run()
+        best = min(best, master.timing["loop_s"])
+    return best
+
+
+def _container_cost(system, fmu_dir: Path, folder: Path, repeat: int) -> float:
+    """Per-step cost of the same eight FMUs in one fmu-manipulation-toolbox container (its
+    Jacobi runtime, testbench/export), stepped by fmpy with every output read per step."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    from fmus.container import build_container
+
+    from .cosim import pythonfmu_exit
+    from .export.containers import loop_spec
+
+    fmu = build_container(loop_spec(system, fmu_dir), folder / "bench_container.fmu")
+    md = read_model_description(str(fmu))
+    outs = [v.valueReference for v in md.modelVariables if v.causality == "output"]
+    unzipped = extract(str(fmu), unzipdir=tempfile.mkdtemp(prefix="robot_bench_container_"))
+    sc, best = system.scenario, float("inf")
+    for _ in range(repeat):
+        f = FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName="container")
+        f.instantiate()
+        pythonfmu_exit.guard_loaded()
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+        f.exitInitializationMode()
+        t0 = time.perf_counter()
+        for k in range(sc.steps):
+            f.getReal(outs)
+            f.doStep(k * sc.ts, sc.ts)
+        best = min(best, time.perf_counter() - t0)
+        f.terminate()
+        f.freeInstance()
+    return best / sc.steps
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m testbench.bench", description=__doc__)
     p.add_argument("--scenario", default="II")
@@ -135,19 +179,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f"scenario {args.scenario} / {args.controller}: {steps} steps, "
           f"{len(structure.components)} FMUs, best of "
           f"{args.repeat}", flush=True)
-    def loop(master: FmpyMaster) -> float:  # the step loop only, not instantiation
-        best = float("inf")
-        for _ in range(args.repeat):
-            master.run()
-            best = min(best, master.timing["loop_s"])
-        return best
-
     per_step = {
         "direct": _best(lambda: simulate(system), args.repeat) / steps,
-        "fmpy_gauss_seidel": loop(gs) / steps,
-        "fmpy_jacobi": loop(jac) / steps,
+        "fmpy_gauss_seidel": _loop_cost(gs, args.repeat) / steps,
+        "fmpy_jacobi": _loop_cost(jac, args.repeat) / steps,
         # libcosim: the whole run (its initialisation happens inside the first step)
         "libcosim": _best(lambda: run_libcosim_structure(structure), args.repeat) / steps,
+        "container": _container_cost(system, args.fmu_dir, args.out / "bench", args.repeat),
     }
     call = _fmi_call_cost(args.fmu_dir / "Saturation.fmu")
     # one fmi2GetReal and one fmi2DoStep per FMU, one fmi2SetReal per FMU with inputs
@@ -160,6 +198,7 @@ def main(argv: list[str] | None = None) -> int:
         "per_step_s": per_step,
         "ratio_to_direct": {k: v / base for k, v in per_step.items()},
         "libcosim_over_fmpy_jacobi": per_step["libcosim"] / per_step["fmpy_jacobi"],
+        "container_over_fmpy_jacobi": per_step["container"] / per_step["fmpy_jacobi"],
         "pythonfmu_call_s": call,
         "fmi_calls_per_step": calls_per_step,
         "share_of_fmpy_step_in_fmi_calls": calls_per_step * call / per_step["fmpy_gauss_seidel"],
@@ -167,7 +206,8 @@ def main(argv: list[str] | None = None) -> int:
     }
     for k, v in per_step.items():
         print(f"  {k:<18} {v * 1e6:8.1f} us/step   x{v / base:5.2f} of direct")
-    print(f"  libcosim / fmpy jacobi: x{result['libcosim_over_fmpy_jacobi']:.2f}")
+    print(f"  libcosim / fmpy jacobi: x{result['libcosim_over_fmpy_jacobi']:.2f}; FMU container "
+          f"/ fmpy jacobi: x{result['container_over_fmpy_jacobi']:.2f}")
     print(f"  one pythonfmu fmi2GetReal: {call * 1e6:.2f} us; {calls_per_step} FMI calls per "
           f"step = {100 * result['share_of_fmpy_step_in_fmi_calls']:.0f} % of the fmpy step")
     if fuzzy:

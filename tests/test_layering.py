@@ -119,6 +119,7 @@ MAY_IMPORT = {
     "analysis": {"cosim", "scenarios", "loop", "experiments", "fmus"},
     "report": {"cosim", "scenarios", "loop", "experiments", "analysis"},
     "sweep": {"cosim", "scenarios", "loop", "experiments", "parallel", "report", "fmus"},
+    "export": {"cosim", "scenarios", "loop", "fmus"},
     "study": {"cosim", "scenarios", "loop", "experiments", "parallel", "report", "sweep",
               "fmus"},
 }

@@ -170,6 +170,7 @@ typedef struct {
     fmi2ValueReference set_vr[MAX_VARS], print_vr[MAX_VARS];
     fmi2Real set_val[MAX_VARS];
     size_t n_set, n_print;
+    int no_free; /* --no-free: end after fmi2Terminate (see main) */
 } Args;
 
 static void parse_args(int argc, char **argv, Args *a)
@@ -179,6 +180,10 @@ static void parse_args(int argc, char **argv, Args *a)
         if (strcmp(argv[i], "--print") == 0) {
             if (++i >= argc) die("--print needs a list of value references");
             a->n_print = parse_vrs(argv[i], a->print_vr, MAX_VARS);
+            continue;
+        }
+        if (strcmp(argv[i], "--no-free") == 0) {
+            a->no_free = 1;
             continue;
         }
         char *eq = strchr(argv[i], '=');
@@ -194,7 +199,7 @@ static void parse_args(int argc, char **argv, Args *a)
 int main(int argc, char **argv)
 {
     if (argc < 5) {
-        fprintf(stderr, "usage: %s UNZIPPED_FMU_DIR MODEL_IDENTIFIER STEP_SIZE N_STEPS [vr=value ...] [--print vr1,vr2]\n",
+        fprintf(stderr, "usage: %s UNZIPPED_FMU_DIR MODEL_IDENTIFIER STEP_SIZE N_STEPS [vr=value ...] [--print vr1,vr2] [--no-free]\n",
                 argv[0]);
         return 2;
     }
@@ -256,6 +261,12 @@ int main(int argc, char **argv)
     fflush(stdout);
 
     CHECK(terminate(c));
+    if (a.no_free) { /* an FMU container of several pythonfmu FMUs frees and unloads them one by
+                      * one: unloading the first finalises their shared interpreter and the next
+                      * fmi2FreeInstance segfaults in PyGILState_Ensure (tests/test_containers.py) */
+        fflush(NULL);
+        _exit(0);
+    }
     free_instance(c);
     if (dlclose(lib) != 0) die("dlclose: %s", dlerror());
     free(guid);

@@ -96,6 +96,7 @@ def run_c_host(
     workdir: str | os.PathLike[str] | None = None,
     timeout: float = 60.0,
     extra_pythonpath: list[str] | None = None,
+    no_free: bool = False,
 ) -> list[list[float]]:
     """Run ``fmu_path`` for ``n`` steps of ``step`` in the C host; return one row per step.
 
@@ -106,7 +107,7 @@ def run_c_host(
     Raises RuntimeError with the host's stderr on a non-zero exit status.
     """
     res = run_c_host_process(fmu_path, model_identifier, step, n, sets, prints, workdir, timeout,
-                             extra_pythonpath)
+                             extra_pythonpath, no_free)
     if res.returncode != 0:
         raise RuntimeError(
             f"fmu_host exited with {res.returncode}\ncmd: {res.args}\nstderr:\n{res.stderr}"
@@ -124,6 +125,7 @@ def run_c_host_process(
     workdir: str | os.PathLike[str] | None = None,
     timeout: float = 60.0,
     extra_pythonpath: list[str] | None = None,
+    no_free: bool = False,
 ) -> subprocess.CompletedProcess[str]:
     """As :func:`run_c_host`, but returns the finished process whatever its exit status (for
     tests of failures: the host's stderr carries the FMU's log and its own last line)."""
@@ -139,5 +141,7 @@ def run_c_host_process(
     args += [f"{vr}={float(v)!r}" for vr, v in sets.items()]
     if prints:
         args += ["--print", ",".join(str(int(vr)) for vr in prints)]
+    if no_free:  # end after fmi2Terminate, without fmi2FreeInstance (fmu_host.c)
+        args.append("--no-free")
     env = embedding_env(extra_pythonpath=extra_pythonpath)
     return subprocess.run(args, capture_output=True, text=True, timeout=timeout, env=env)
