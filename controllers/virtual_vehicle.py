@@ -33,6 +33,7 @@ class VirtualVehicle:
         ("phi_ref", "rad", "desired orientation phi*, wrapped to [-pi, pi)", ()),
         ("vx_ref", "m/s", "desired velocity, x component", ()),
         ("vy_ref", "m/s", "desired velocity, y component", ()),
+        ("omega_ref", "rad/s", "desired turn rate dphi*/dt = path curvature x speed", ()),
     )
     Params = VehicleParams
 
@@ -70,7 +71,10 @@ class VirtualVehicle:
         y = ((b0 * h + b1) * h + b2) * h + b3
         dx = (3.0 * a0 * h + 2.0 * a1) * h + a2
         dy = (3.0 * b0 * h + 2.0 * b1) * h + b2
-        return (x, y, math.atan2(dy, dx), dx * s_dot, dy * s_dot)
+        ddx = 6.0 * a0 * h + 2.0 * a1
+        ddy = 6.0 * b0 * h + 2.0 * b1
+        omega = (dx * ddy - dy * ddx) / (dx * dx + dy * dy) * s_dot
+        return (x, y, math.atan2(dy, dx), dx * s_dot, dy * s_dot, omega)
 
     def step(self, t: float, dt: float, u: Sequence[float] = ()) -> None:
         pass

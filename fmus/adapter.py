@@ -36,6 +36,7 @@ from pythonfmu.variables import Boolean, Integer, Real, String
 UNITS = {
     "m": {"m": 1}, "rad": {"rad": 1}, "s": {"s": 1}, "m/s": {"m": 1, "s": -1},
     "rad/s": {"rad": 1, "s": -1}, "1/s": {"s": -1}, "rad/m": {"rad": 1, "m": -1},
+    "rad/m2": {"rad": 1, "m": -2},
 }
 _TYPES = {float: Real, int: Integer, str: String, bool: Boolean}
 _EXIT_GUARDED: set[str] = set()

@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
+import os
 import subprocess
 import sys
 import tempfile
 import zipfile
 from pathlib import Path
 
-from .bundle import ROOT, source_hash, stage
+from .bundle import ROOT, package_dir, source_hash, stage
 from .catalogue import BY_NAME, FMUS, FmuSpec
 from .reference import write_reference
 
@@ -58,9 +61,15 @@ def build_all(out: Path = DEFAULT_OUT, names: list[str] | None = None, force: bo
     specs = [BY_NAME[n] for n in names] if names else list(FMUS)
     stale = [s.model_name for s in specs if force or not is_up_to_date(s, out)]
     if stale:
+        # The specs travel along: a TTC registered at run time is unknown to a fresh
+        # catalogue (fmus.catalogue.register_ttc); its package's folder joins the path.
+        todo = [BY_NAME[n] for n in stale]
+        paths = dict.fromkeys(str(package_dir(s.module.split(".")[0]).parent) for s in todo)
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+            [*paths, *filter(None, [os.environ.get("PYTHONPATH")])])}
         cmd = [sys.executable, "-m", "fmus.build", "--out", str(out.resolve()), "--in-process",
-               *stale]
-        res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+               "--specs", json.dumps([dataclasses.asdict(s) for s in todo])]
+        res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, env=env)
         if res.returncode != 0:
             raise RuntimeError(f"building {', '.join(stale)} failed:\n{res.stderr.strip()}")
     if verbose:
@@ -75,6 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=DEFAULT_OUT)
     p.add_argument("--force", action="store_true", help="rebuild even if up to date")
     p.add_argument("--in-process", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--specs", default=None, help=argparse.SUPPRESS)  # JSON, with --in-process
     p.add_argument("names", nargs="*", help=f"FMUs to build (default all: {', '.join(BY_NAME)})")
     args = p.parse_args(argv)
     unknown = [n for n in args.names if n not in BY_NAME]
@@ -82,8 +92,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: unknown FMU {unknown[0]!r} (known: {', '.join(BY_NAME)})", file=sys.stderr)
         return 2
     if args.in_process:  # the worker of build_all: a fresh interpreter
-        for name in args.names or list(BY_NAME):
-            build_one(BY_NAME[name], args.out)
+        todo = ([FmuSpec(**d) for d in json.loads(args.specs)] if args.specs else
+                [BY_NAME[name] for name in args.names or list(BY_NAME)])
+        for spec in todo:
+            build_one(spec, args.out)
         return 0
     build_all(args.out, args.names, args.force)
     return 0

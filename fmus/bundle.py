@@ -98,11 +98,24 @@ def package_name(spec: FmuSpec) -> str:
     return f"robotfmu_{spec.model_name.lower()}"
 
 
+def package_dir(package: str) -> Path:
+    """Where a block's package lives: this project's folder, or wherever Python imports it
+    from (a TTC registered from another package, fmus.catalogue.register_ttc)."""
+    if (ROOT / package / "__init__.py").is_file():
+        return ROOT / package
+    import importlib.util
+
+    found = importlib.util.find_spec(package)
+    if found is None or not found.submodule_search_locations:
+        raise ValueError(f"block package {package!r} is not importable")
+    return Path(list(found.submodule_search_locations)[0])
+
+
 def block_files(spec: FmuSpec) -> tuple[list[Path], list[str]]:
     """The project files an FMU's block needs (its module, what that imports relatively,
     each package's __init__.py and data files) and the third-party packages imported."""
     package = spec.module.split(".")[0]
-    pkg_dir = ROOT / package
+    pkg_dir = package_dir(package)
     todo, seen, third = [spec.module.split(".", 1)[1]], set(), set()
     while todo:
         name = todo.pop()
@@ -134,8 +147,9 @@ def source_hash(spec: FmuSpec) -> str:
     files, _ = block_files(spec)
     python = ".".join(map(str, sys.version_info[:2]))  # recorded in the entry script
     h = hashlib.sha256(f"{spec}|pythonfmu {version('pythonfmu')}|python {python}".encode())
+    base = package_dir(spec.module.split(".")[0]).parent  # ROOT for this project's blocks
     for f in (*BUILD_FILES, *files):
-        h.update(str(f.relative_to(ROOT)).encode())
+        h.update(str(f.relative_to(ROOT if f in BUILD_FILES else base)).encode())
         h.update(f.read_bytes())
     return h.hexdigest()
 
@@ -149,8 +163,9 @@ def stage(spec: FmuSpec, where: Path, digest: str) -> tuple[Path, list[Path]]:
     (pkg / "__init__.py").write_text(doc)
     shutil.copy2(ROOT / "fmus" / "adapter.py", pkg / "adapter.py")
     files, requirements = block_files(spec)
+    base = package_dir(spec.module.split(".")[0]).parent
     for f in files:
-        dest = pkg / f.relative_to(ROOT)
+        dest = pkg / f.relative_to(base)
         dest.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(f, dest)  # follows the _params.py link: the copy is a file
     script = where / f"{package_name(spec)}_slave.py"

@@ -17,8 +17,15 @@ from .cosim.execute import EngineError
 from .experiments.runner import RunJob, run_jobs
 from .experiments.summary import summarise
 from .loop.engines import ENGINES, NATIVE_ALGORITHM, RunOptions, check_options
-from .loop.system import SettingError, System, build_system, check_settings, parse_settings
-from .scenarios.loader import BUILT_IN, CONTROLLERS, ScenarioError, load_scenario
+from .loop.system import (
+    TTC_CLASSES,
+    SettingError,
+    System,
+    build_system,
+    check_settings,
+    parse_settings,
+)
+from .scenarios.loader import BUILT_IN, ScenarioError, load_scenario
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -26,7 +33,8 @@ def _parser() -> argparse.ArgumentParser:
                                 description=__doc__.split("\n")[0])
     p.add_argument("--scenario", default="all",
                    help="I, II, III, all, or a scenario FILE.toml (default: all)")
-    p.add_argument("--controller", default="all", choices=[*CONTROLLERS, "all"])
+    p.add_argument("--controller", default="all", choices=[*TTC_CLASSES, "all"],
+                   help="a registered TTC, or all of them (default: all)")
     p.add_argument("--seed", type=int, default=None, help="noise seed (default: the scenario's)")
     p.add_argument("--seeds", type=int, default=1, metavar="N",
                    help="N noise realisations per run: seed, seed+1, ... (default 1)")
@@ -54,7 +62,7 @@ def _num(value, fmt: str) -> str:
 
 def _prepare(args: argparse.Namespace) -> tuple[list[System], RunOptions]:
     names = list(BUILT_IN) if args.scenario == "all" else [args.scenario]
-    controllers = list(CONTROLLERS) if args.controller == "all" else [args.controller]
+    controllers = list(TTC_CLASSES) if args.controller == "all" else [args.controller]
     if args.seeds < 1:
         raise SettingError("", f"--seeds {args.seeds}: must be >= 1")
     if args.seed is not None and args.seed < 0:

@@ -33,8 +33,9 @@ def test_default_run_has_every_record_field_and_verdict(default_run):
     res, out = default_run
     assert res.returncode == 0, res.stderr
     records = json.loads((out / "summary.json").read_text())
+    # "all": the paper's two TTCs and the registered reference (docs/extending.md)
     assert {(r["scenario"], r["controller"]) for r in records} == {
-        (s, c) for s in ("I", "II", "III") for c in ("pi", "flc")}
+        (s, c) for s in ("I", "II", "III") for c in ("pi", "flc", "kanayama")}
     for r in records:
         assert set(CONTRACT) <= set(r)
         assert r["engine"] == "fmpy" and r["algorithm"] == "gauss-seidel"
@@ -67,11 +68,12 @@ def test_table3_and_figures_exist_and_open(default_run):
     for paper in ("26.9", "51.9", "17.6", "22.7"):
         assert paper in table
     assert "FLC/PI" in table and "II/I" in table
+    assert "| I | KANAYAMA (reference) | - |" in table
     pngs = sorted((out / "figures").glob("*.png"))
     names = {p.name for p in pngs}
     for sc in ("I", "II", "III"):
         assert f"scenario_{sc}_paths.png" in names
-        for c in ("pi", "flc"):
+        for c in ("pi", "flc", "kanayama"):
             assert {f"scenario_{sc}_{c}_error.png", f"scenario_{sc}_{c}_wheels.png"} <= names
     for p in pngs:
         img = mpimg.imread(p)

@@ -141,7 +141,7 @@ def _hand_loop(system, n_steps: int) -> dict[str, list[float]]:
     log = {k: [] for k in ("x", "y", "wL", "wD", "d_obs")}
     for k in range(n_steps + 1):
         t = k * ts
-        x_ref, y_ref, phi_ref, vx_ref, vy_ref = blk["vv"].outputs(t, ())
+        x_ref, y_ref, phi_ref, vx_ref, vy_ref, _ = blk["vv"].outputs(t, ())
         x, y, phi, xm, ym, phim = blk["plant"].outputs(t, ())
         u_ttc = ((x_ref, y_ref, phi_ref, vx_ref, vy_ref, xm, ym, phim) if pi
                  else (x_ref, y_ref, phi_ref, xm, ym, phim))
@@ -188,7 +188,8 @@ def test_cli_writes_summary_with_every_contract_field(tmp_path):
     assert p.returncode == 0, p.stderr
     assert "Traceback" not in p.stderr
     summary = json.loads((out / "summary.json").read_text())
-    assert [(r["scenario"], r["controller"]) for r in summary] == [("I", "pi"), ("I", "flc")]
+    assert [(r["scenario"], r["controller"]) for r in summary] == [
+        ("I", "pi"), ("I", "flc"), ("I", "kanayama")]
     for r in summary:
         assert CONTRACT_FIELDS <= set(r), CONTRACT_FIELDS - set(r)
         assert r["verdict"] == "pass"

@@ -31,7 +31,7 @@ def test_builtin_scenario_loads_with_the_papers_values(name):
     assert all(o.r > 0.0 for o in sc.obstacles)
     assert 30.0 <= sc.t_end <= 40.0  # "about 35 s"
     assert sc.steps * sc.ts == pytest.approx(sc.t_end, rel=1e-12)
-    assert set(sc.acceptance) == {"pi", "flc"}
+    assert set(sc.acceptance) == {"pi", "flc", "kanayama"}
 
 
 def _path(sc, n=3001):

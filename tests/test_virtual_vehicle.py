@@ -89,7 +89,7 @@ def test_time_law_on_the_default_straight_line(tau, s, s_dot_T):
     # the heading is atan2(-4, 2.5) throughout, v* = D ds/dt, T_travel = 30 s.
     out = VirtualVehicle().outputs(30.0 * tau)
     assert out == close((2.0 + 2.5 * s, 4.5 - 4.0 * s, math.atan2(-4.0, 2.5),
-                         2.5 * s_dot_T / 30.0, -4.0 * s_dot_T / 30.0))
+                         2.5 * s_dot_T / 30.0, -4.0 * s_dot_T / 30.0, 0.0))
 
 
 def test_default_is_the_papers_start_and_goal():
@@ -103,20 +103,20 @@ def test_time_law_scales_with_T_travel():
     # The same path with T_travel = 12.5 s: at t = 6.25 s (tau = 1/2) s = 1/2 and
     # ds/dt = 1.875 / 12.5 = 0.15; at t = 2.5 s (tau = 0.2) s = 0.05792, ds/dt = 0.768/12.5.
     vv = vehicle([(0.0, 0.0), (3.0, 4.0)], T=12.5)
-    assert vv.outputs(6.25) == close((1.5, 2.0, math.atan2(4.0, 3.0), 0.45, 0.6))
+    assert vv.outputs(6.25) == close((1.5, 2.0, math.atan2(4.0, 3.0), 0.45, 0.6, 0.0))
     assert vv.outputs(2.5) == close((3.0 * 0.05792, 4.0 * 0.05792, math.atan2(4.0, 3.0),
-                                     3.0 * 0.768 / 12.5, 4.0 * 0.768 / 12.5))
+                                     3.0 * 0.768 / 12.5, 4.0 * 0.768 / 12.5, 0.0))
 
 
 @pytest.mark.parametrize("t", [30.0, 30.01, 45.0, 60.0, 1.0e6])
 def test_rest_phase_after_T_travel(t):
     # At and after T_travel: at the goal, at rest, still heading along the path's end.
-    assert VirtualVehicle().outputs(t) == close((4.5, 0.5, math.atan2(-4.0, 2.5), 0.0, 0.0))
+    assert VirtualVehicle().outputs(t) == close((4.5, 0.5, math.atan2(-4.0, 2.5), 0.0, 0.0, 0.0))
 
 
 @pytest.mark.parametrize("t", [-5.0, -0.01, 0.0])
 def test_before_the_start_at_rest_on_the_first_via_point(t):
-    assert VirtualVehicle().outputs(t) == close((2.0, 4.5, math.atan2(-4.0, 2.5), 0.0, 0.0))
+    assert VirtualVehicle().outputs(t) == close((2.0, 4.5, math.atan2(-4.0, 2.5), 0.0, 0.0, 0.0))
 
 
 def test_two_points_are_the_chord_to_the_last_bit():
@@ -150,12 +150,12 @@ def test_three_points_natural_spline_by_hand():
     T = 20.0
     vv = vehicle(THREE, T)
     # Mid-time: s = 1/2 is the middle via point, v* = P'(1/2) * 1.875 / T.
-    assert vv.outputs(10.0) == close((0.3, 0.4, math.atan2(0.4, 0.8), 0.8 * 1.875 / T,
+    assert vv.outputs(10.0)[:5] == close((0.3, 0.4, math.atan2(0.4, 0.8), 0.8 * 1.875 / T,
                                       0.4 * 1.875 / T))
     # Start and goal: the natural end tangents.
-    assert vv.outputs(0.0) == close((0.0, 0.0, math.atan2(1.0, 0.5), 0.0, 0.0))
-    assert vv.outputs(T) == close((0.8, 0.4, math.atan2(-0.2, 1.1), 0.0, 0.0))
-    assert vv.outputs(2.0 * T) == close((0.8, 0.4, math.atan2(-0.2, 1.1), 0.0, 0.0))
+    assert vv.outputs(0.0)[:5] == close((0.0, 0.0, math.atan2(1.0, 0.5), 0.0, 0.0))
+    assert vv.outputs(T)[:5] == close((0.8, 0.4, math.atan2(-0.2, 1.1), 0.0, 0.0))
+    assert vv.outputs(2.0 * T)[:5] == close((0.8, 0.4, math.atan2(-0.2, 1.1), 0.0, 0.0))
 
 
 def test_three_points_between_knots_by_hand():
@@ -167,7 +167,7 @@ def test_three_points_between_knots_by_hand():
         lo, hi = (mid, hi) if s_law(mid, 1.0)[0] < 0.25 else (lo, mid)
     t = lo * T
     s_dot = s_law(t, T)[1]
-    assert vehicle(THREE, T).outputs(t) == close(
+    assert vehicle(THREE, T).outputs(t)[:5] == close(
         (0.13125, 0.2375, math.atan2(0.85, 0.575), 0.575 * s_dot, 0.85 * s_dot), abs=1e-11)
 
 
@@ -185,7 +185,7 @@ def test_three_points_second_segment_by_hand():
         lo, hi = (mid, hi) if s_law(mid, 1.0)[0] < 0.75 else (lo, mid)
     t = lo * T
     s_dot = s_law(t, T)[1]
-    assert vehicle(THREE, T).outputs(t) == close(
+    assert vehicle(THREE, T).outputs(t)[:5] == close(
         (0.53125, 0.4375, math.atan2(-0.05, 1.025), 1.025 * s_dot, -0.05 * s_dot), abs=1e-11)
 
 
@@ -206,7 +206,7 @@ TIMES = [-1.0] + [0.37 * k for k in range(82)] + [30.0, 31.0, 100.0]
 def test_path_equals_the_hand_natural_spline(pts):
     vv = vehicle(pts)
     for t in TIMES:
-        assert vv.outputs(t) == close(expected(pts, t, 30.0)), t
+        assert vv.outputs(t)[:5] == close(expected(pts, t, 30.0)), t
 
 
 @pytest.mark.parametrize("pts", [SCENARIO_PTS, THREE, [(0.0, 0.0), (3.0, 4.0)]])
@@ -223,7 +223,7 @@ def test_fast_evaluation_equals_scipy(pts):
         s, s_dot = s_law(t, T)
         p, dp = ref(s), ref(s, 1)
         want = (p[0], p[1], math.atan2(dp[1], dp[0]), dp[0] * s_dot, dp[1] * s_dot)
-        assert vv.outputs(t) == close(want), t
+        assert vv.outputs(t)[:5] == close(want), t
         # and the block's own fitted spline agrees with the one built here
         assert tuple(vv.spline(s)) == close(tuple(p))
 

@@ -28,7 +28,7 @@ def clean(value: Any) -> Any:
 
 def _runs_and_checks(group: list[dict]) -> tuple[list[dict], list[dict]]:
     first = group[0]["system"]
-    acceptance = first.scenario.acceptance[first.controller]
+    acceptance = first.scenario.acceptance_for(first.controller)
     runs, checks = [], []
     for g in group:
         s = g["system"]

@@ -7,40 +7,62 @@ the engines can only differ in how they execute it, never in what they execute.
 from __future__ import annotations
 
 import dataclasses
+import importlib
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
 from controllers.combiner import Combiner
-from controllers.fuzzy_ttc import FuzzyTtc
 from controllers.oac import Oac
 from controllers.output_filter import OutputFilter
-from controllers.pi_ttc import PiTtc
 from controllers.virtual_vehicle import VirtualVehicle
+from fmus.catalogue import BY_NAME, REFERENCES, TTCS
 from plant.diff_drive import DiffDrive
 from plant.obstacle_sensor import ObstacleSensor
 from plant.saturation import Saturation
 
-from ..scenarios.loader import CONTROLLERS, Scenario, ScenarioError
+from ..scenarios.loader import Scenario, ScenarioError
 from . import wiring
 
-# Component name -> block class; "ttc" is the PI or the fuzzy controller.
-TTC_CLASSES = {"pi": PiTtc, "flc": FuzzyTtc}
+
+class _Registered(Mapping):
+    """Controller name -> TTC block class, read from fmus.catalogue's registry at each
+    use, so that a TTC registered at run time is a controller everywhere (the component
+    "ttc" is whichever runs; docs/extending.md)."""
+
+    def __getitem__(self, name: str) -> type:
+        spec = TTCS[name]
+        return getattr(importlib.import_module(spec.module), spec.class_name)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(list(TTCS))
+
+    def __len__(self) -> int:
+        return len(TTCS)
+
+
+TTC_CLASSES = _Registered()
+
+
+def is_reference(controller: str) -> bool:
+    """A TTC registered as a reference, not one of the paper's (table3.md, figures)."""
+    return controller in REFERENCES
 BLOCKS = {
     "vv": VirtualVehicle, "sensor": ObstacleSensor, "oac": Oac, "cc": Combiner,
     "filter": OutputFilter, "sat": Saturation, "plant": DiffDrive,
 }
-# FMU model name of each block class (one FMU per block, DESIGN.md section 1).
-MODEL_NAMES = {
-    VirtualVehicle: "VirtualVehicle", PiTtc: "PiTtc", FuzzyTtc: "FuzzyTtc",
-    ObstacleSensor: "ObstacleSensor", Oac: "Oac", Combiner: "Combiner",
-    OutputFilter: "OutputFilter", Saturation: "Saturation", DiffDrive: "DiffDrive",
-}
 
-_COMMON = [
-    ("plant", "x_meas", "ttc", "x"), ("plant", "y_meas", "ttc", "y"),
-    ("plant", "phi_meas", "ttc", "phi"),
-    ("vv", "x_ref", "ttc", "x_ref"), ("vv", "y_ref", "ttc", "y_ref"),
-    ("vv", "phi_ref", "ttc", "phi_ref"),
+
+def model_name(block_class: type) -> str:
+    """The FMU model name of a block class (one FMU per block, fmus/catalogue.py)."""
+    for spec in BY_NAME.values():
+        if (spec.module, spec.class_name) == (block_class.__module__, block_class.__qualname__):
+            return spec.model_name
+    raise KeyError(f"no FMU in fmus/catalogue.py for {block_class.__qualname__}")
+
+
+# Everything but the TTC's inputs, which follow from its INPUTS (ttc_connections).
+_CHAIN = [
     ("plant", "x", "sensor", "x"), ("plant", "y", "sensor", "y"), ("plant", "phi", "sensor", "phi"),
     ("sensor", "d_obs", "oac", "d_obs"), ("sensor", "bearing", "oac", "bearing"),
     ("ttc", "wLt", "cc", "wLt"), ("ttc", "wDt", "cc", "wDt"), ("oac", "dw", "cc", "dw"),
@@ -49,10 +71,30 @@ _COMMON = [
     ("filter", "wL_f", "sat", "wL"), ("filter", "wD_f", "sat", "wD"),
     ("sat", "wL_s", "plant", "wL"), ("sat", "wD_s", "plant", "wD"),
 ]
-CONNECTIONS = {
-    "pi": _COMMON + [("vv", "vx_ref", "ttc", "vx_ref"), ("vv", "vy_ref", "ttc", "vy_ref")],
-    "flc": list(_COMMON),
-}
+_TTC_OUTPUTS = ("wLt", "wDt")
+
+
+def ttc_connections(ttc_class: type) -> list[tuple[str, str, str, str]]:
+    """The loop's connections for a TTC, from its declared ports: an input named like an
+    output of the virtual vehicle gets that output; x, y, phi get the plant's measured
+    pose (x_meas, y_meas, phi_meas); the outputs wLt, wDt go to the combiner."""
+    vv_out = [n for n, *_ in VirtualVehicle.OUTPUTS]
+    plant_out = [n for n, *_ in DiffDrive.OUTPUTS]
+    from_plant, from_vv = [], []
+    for name, *_ in ttc_class.INPUTS:
+        if f"{name}_meas" in plant_out:
+            from_plant.append(("plant", f"{name}_meas", "ttc", name))
+        elif name in vv_out:
+            from_vv.append(("vv", name, "ttc", name))
+        else:
+            raise SettingError("", f"TTC {ttc_class.__qualname__}: input {name!r} is no "
+                               f"output of the virtual vehicle ({', '.join(vv_out)}) nor "
+                               "a measured pose (x, y, phi)")
+    outs = [n for n, *_ in ttc_class.OUTPUTS]
+    if not set(_TTC_OUTPUTS) <= set(outs):
+        raise SettingError("", f"TTC {ttc_class.__qualname__}: outputs {outs} lack "
+                           f"{', '.join(_TTC_OUTPUTS)}")
+    return from_plant + from_vv + _CHAIN
 
 
 class SettingError(ValueError):
@@ -71,7 +113,7 @@ class Component:
 
     @property
     def model_name(self) -> str:
-        return MODEL_NAMES[self.block_class]
+        return model_name(self.block_class)
 
     def make_block(self) -> Any:
         return self.block_class(self.params)
@@ -121,11 +163,11 @@ def _targets(key: str, controller: str) -> str | None:
     block = key.split(".", 1)[0]
     if block in ("ttc", controller):
         return "ttc"
-    if block in CONTROLLERS:
+    if block in TTCS:
         return None  # addresses the other controller's runs
     if block in BLOCKS:
         return block
-    names = ", ".join(["ttc", *CONTROLLERS, *BLOCKS])
+    names = ", ".join(["ttc", *TTCS, *BLOCKS])
     raise SettingError(key, f"unknown block '{block}' (blocks: {names})")
 
 
@@ -171,14 +213,19 @@ def build_system(scenario: Scenario, controller: str, seed: int | None = None,
                  settings: dict[str, Any] | None = None) -> System:
     """Components with the scenario's values, then the scenario's [set], then `settings`."""
     if controller not in TTC_CLASSES:
-        raise SettingError("", f"unknown controller {controller!r} (pi or flc)")
+        raise SettingError("", f"unknown controller {controller!r} "
+                           f"({', '.join(TTCS)})")
+    unknown = [name for name in scenario.acceptance if name not in TTCS]
+    if unknown:
+        raise ScenarioError(scenario.path, f"acceptance.{unknown[0]}", "unknown controller "
+                            f"(registered: {', '.join(TTCS)})")
     scenario, loop, settings = _loop_options(scenario, settings or {})
     seed = scenario.seed if seed is None else seed
     x0, y0, phi0 = scenario.start
     values: dict[str, dict[str, Any]] = {
         "vv": {"waypoints": "; ".join(f"{x!r} {y!r}" for x, y in scenario.waypoints),
                "T_travel": scenario.T_travel},
-        "ttc": {"T_s": scenario.ts} if controller == "pi" else {},
+        "ttc": {"T_s": scenario.ts} if _sampled(controller) else {},
         "sensor": {"obstacles": "; ".join(f"{o.x!r} {o.y!r} {o.r!r} {o.vx!r} {o.vy!r}"
                                           for o in scenario.obstacles)},
         "plant": {"x0": x0, "y0": y0, "phi0": phi0, "seed": seed},
@@ -195,7 +242,7 @@ def build_system(scenario: Scenario, controller: str, seed: int | None = None,
     plant_b = values["plant"].get("b", DiffDrive.Params().b)
     values["sensor"].setdefault("b", plant_b)
     t_s = values["ttc"].get("T_s", scenario.ts)
-    if controller == "pi" and abs(t_s - scenario.ts) > 1e-12 * scenario.ts:
+    if _sampled(controller) and abs(t_s - scenario.ts) > 1e-12 * scenario.ts:
         raise SettingError("ttc.T_s", f"{t_s!r} s must equal the scenario's step ts = "
                            f"{scenario.ts!r} s (eq. 4 divides by the sampling time)")
     order = ["vv", "ttc", "sensor", "oac", "cc", "filter", "sat", "plant"]
@@ -209,7 +256,12 @@ def build_system(scenario: Scenario, controller: str, seed: int | None = None,
             raise SettingError("", f"block '{name}': {exc}") from None
         components.append(Component(name, cls, params))
     return System(scenario, controller, seed, tuple(components),
-                  tuple(wiring.rewire(CONNECTIONS[controller], loop)))
+                  tuple(wiring.rewire(ttc_connections(classes["ttc"]), loop)))
+
+
+def _sampled(controller: str) -> bool:
+    """A TTC with a sampling time T_s (the PI's eq. 4) runs at the scenario's step."""
+    return "T_s" in {f.name for f in dataclasses.fields(TTC_CLASSES[controller].Params)}
 
 
 def _loop_options(scenario: Scenario, settings: dict[str, Any]
@@ -252,5 +304,6 @@ def _apply(values: dict[str, dict[str, Any]], settings: dict[str, Any], controll
         values.setdefault(comp, {})[name] = _convert(key, fields[name], raw)
 
 
-__all__ = ["Component", "System", "SettingError", "applies_to", "build_system",
+__all__ = ["TTC_CLASSES", "Component", "System", "SettingError", "applies_to",
+           "build_system", "is_reference", "model_name", "ttc_connections",
            "parse_settings", "check_settings"]

@@ -7,6 +7,7 @@ in python-control; the caller saves and closes it.
 from __future__ import annotations
 
 import math
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -14,11 +15,22 @@ import numpy as np
 
 from ..cosim.recording import Recording
 from ..experiments.metrics import tracking_error_m
+from ..loop.system import is_reference
 from ..scenarios.loader import Scenario
 
 SNAPSHOTS_S = {"I": (0, 3, 6, 10, 15, 35), "II": (0, 3, 7, 13, 35)}
 COLOURS = {"pi": "tab:red", "flc": "tab:green"}
 LABELS = {"pi": "PI TTC", "flc": "FLC TTC"}
+_SPARE_COLOURS = ("tab:purple", "tab:orange", "tab:brown", "tab:olive", "tab:cyan", "tab:pink")
+
+
+def colour(ctrl: str) -> str:
+    """The paper's colours for its TTCs; any other registered TTC gets one by its name."""
+    return COLOURS.get(ctrl) or _SPARE_COLOURS[zlib.crc32(ctrl.encode()) % len(_SPARE_COLOURS)]
+
+
+def label(ctrl: str) -> str:
+    return LABELS.get(ctrl) or (f"{ctrl} TTC" + (" (reference)" if is_reference(ctrl) else ""))
 
 
 def _robot(ax: Any, x: float, y: float, phi: float, b: float, colour: str) -> None:
@@ -48,11 +60,12 @@ def plot_paths(scenario: Scenario, runs: dict[str, Recording], body_radius: floa
     ax.plot(any_rec["vv.x_ref"], any_rec["vv.y_ref"], ":", color="tab:blue",
             label="virtual robot")
     for ctrl, rec in runs.items():
-        ax.plot(rec["plant.x"], rec["plant.y"], color=COLOURS[ctrl], lw=1.2, label=LABELS[ctrl])
+        ax.plot(rec["plant.x"], rec["plant.y"], color=colour(ctrl), lw=1.2, label=label(ctrl),
+                ls="--" if is_reference(ctrl) else "-")
         for t in snaps:
             k = int(np.argmin(np.abs(rec.t - t)))
             _robot(ax, rec["plant.x"][k], rec["plant.y"][k], rec["plant.phi"][k], body_radius,
-                   COLOURS[ctrl])
+                   colour(ctrl))
     for t in snaps:
         k = int(np.argmin(np.abs(any_rec.t - t)))
         _robot(ax, any_rec["vv.x_ref"][k], any_rec["vv.y_ref"][k], any_rec["vv.phi_ref"][k],
@@ -120,8 +133,8 @@ def write_figures(out: Path, scenario: Scenario, runs: dict[str, Recording], bod
 
     save(plot_paths(scenario, runs, body_radius), f"scenario_{scenario.name}_paths.png")
     for ctrl, rec in runs.items():
-        label = f"{LABELS[ctrl]} and OAC, Scenario {scenario.name}"
-        save(plot_error(rec, label, colour=COLOURS[ctrl]),
+        text = f"{label(ctrl)} and OAC, Scenario {scenario.name}"
+        save(plot_error(rec, text, colour=colour(ctrl)),
              f"scenario_{scenario.name}_{ctrl}_error.png")
-        save(plot_wheels(rec, label, w_max), f"scenario_{scenario.name}_{ctrl}_wheels.png")
+        save(plot_wheels(rec, text, w_max), f"scenario_{scenario.name}_{ctrl}_wheels.png")
     return written

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+from ..loop.system import is_reference
 from .render import render
 
 # Table 3 of the paper, "MSE value [cm]" (unit ambiguous: see table3.md).
@@ -29,7 +30,8 @@ def _pm(r: dict, key: str, digits: int = 1) -> str:
 
 
 def _row(key: tuple[str, str], r: dict) -> dict[str, str]:
-    return {"scenario": key[0], "ttc": key[1].upper(), "paper": _fmt(PAPER_TABLE3.get(key)),
+    ttc = key[1].upper() + (" (reference)" if is_reference(key[1]) else "")
+    return {"scenario": key[0], "ttc": ttc, "paper": _fmt(PAPER_TABLE3.get(key)),
             "mse": _fmt(r["mse_cm2"]) + _pm(r, "mse_cm2"),
             "rmse": _fmt(r["rmse_cm"], 2) + _pm(r, "rmse_cm", 2),
             "max_error": _fmt(r["max_error_cm"]), "clearance": _fmt(r["min_clearance_m"], 3),
@@ -48,8 +50,11 @@ def table3_markdown(records: Sequence[dict]) -> str:
                "mse": _fmt(_ratio(get(a, "mse_cm2"), get(b, "mse_cm2")), 2),
                "rmse": _fmt(_ratio(get(a, "rmse_cm"), get(b, "rmse_cm")), 2)}
               for label, a, b in RATIOS]
-    rows = [_row(key, r) for key, r in sorted(ours.items())]
-    return render("table3.md.j2", rows=rows, ratios=ratios)
+    # the paper's TTCs first, then the references (registered TTCs, docs/extending.md)
+    keys = sorted(ours, key=lambda k: (k[0], is_reference(k[1]), k[1]))
+    rows = [_row(key, ours[key]) for key in keys]
+    references = sorted({k[1].upper() for k in keys if is_reference(k[1])})
+    return render("table3.md.j2", rows=rows, ratios=ratios, references=references)
 
 
 __all__ = ["PAPER_TABLE3", "table3_markdown"]

@@ -14,7 +14,6 @@ except ModuleNotFoundError:  # Python 3.10
 
 SCENARIO_DIR = Path(__file__).parent  # the built-in TOML files sit beside this loader
 BUILT_IN = {"I": "scenario_I.toml", "II": "scenario_II.toml", "III": "scenario_III.toml"}
-CONTROLLERS = ("pi", "flc")
 
 
 class ScenarioError(ValueError):
@@ -66,6 +65,12 @@ class Scenario:
     @property
     def steps(self) -> int:
         return round(self.t_end / self.ts)
+
+    def acceptance_for(self, controller: str) -> Acceptance:
+        """The controller's [acceptance.NAME] table; without one, only `no_collision`
+        (a collision FAILs, docs/extending.md). The names are checked against the
+        registered controllers when a system is built (testbench/loop/system.py)."""
+        return self.acceptance.get(controller, Acceptance())
 
 
 class _Table:
@@ -126,7 +131,7 @@ def _inside(path: Path, where: str, p: tuple[float, float], arena: tuple[float, 
 def _acceptance(top: _Table) -> dict[str, Acceptance]:
     acc = top.table("acceptance", {})
     out = {}
-    for ctrl in CONTROLLERS:
+    for ctrl in list(acc.data):  # one table per controller (names: loop/system.py)
         t = acc.table(ctrl, {})
         no_collision = t.raw("no_collision", True)
         if not isinstance(no_collision, bool):

@@ -26,8 +26,8 @@ from pathlib import Path
 from typing import Any
 
 from ..loop.engines import ENGINES, NATIVE_ALGORITHM
-from ..loop.system import SettingError, applies_to, build_system, check_settings
-from ..scenarios.loader import BUILT_IN, CONTROLLERS, Scenario, ScenarioError, load_scenario
+from ..loop.system import TTC_CLASSES, SettingError, applies_to, build_system, check_settings
+from ..scenarios.loader import BUILT_IN, Scenario, ScenarioError, load_scenario
 
 try:
     import tomllib
@@ -161,10 +161,10 @@ def _scenarios(path: Path, sweep: dict) -> tuple[str, ...]:
 
 def _controllers(path: Path, sweep: dict) -> tuple[str, ...]:
     names = _strings(path, sweep, "controllers")
-    bad = [n for n in names if n not in CONTROLLERS]
+    bad = [n for n in names if n not in TTC_CLASSES]
     if bad:
         raise GridError(path, "sweep.controllers",
-                        f"unknown controller {bad[0]!r} (known: {', '.join(CONTROLLERS)})")
+                        f"unknown controller {bad[0]!r} (known: {', '.join(TTC_CLASSES)})")
     return names
 
 
