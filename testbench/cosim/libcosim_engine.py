@@ -28,6 +28,14 @@ tests/test_libcosim_engine.py):
   ``fmi2ExitInitializationMode`` (pythonfmu's ``exit_initialization_mode``), that is the
   source's pre-exit value, although step 1 then uses its output after initialisation.
 
+Types: Real, Integer, Boolean and String variables are connected, set and recorded with
+their own libcosim calls; Real and Integer outputs through the time-series observer,
+Boolean and String ones through libcosim's file observer (its CSV, one row per step from
+index 0, in a temporary folder): it writes a String unquoted, so a String holding a comma
+or a line break cannot be read back (RuntimeError). libcosim 0.11.2 ignores FMI 2.0
+Enumeration variables altogether (it logs a warning when it loads the FMU): they cannot be
+connected, set or recorded here (execute.py refuses the first two, records the rest).
+
 It works in-process: the pythonfmu FMUs run in the calling interpreter (their ``Py_Initialize``
 sees that Python is already initialised and they only take the GIL for each call; ctypes drops
 the GIL while libcosim runs). As a result the FMUs share ``sys.modules`` with the caller (a
@@ -44,6 +52,9 @@ from __future__ import annotations
 import ctypes
 import math
 import os
+import re
+import shutil
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -86,23 +97,26 @@ def _create_execution(start_ns: int, step_ns: int) -> CosimExecution:
     return CosimExecution(CosimExecution._CosimExecution__create_key, ptr)
 
 
-def _real_samples(
-    observer: CosimObserver, slave: int, vr: int, count: int
+def _samples(
+    observer: CosimObserver, slave: int, vr: int, count: int, vtype: CosimVariableType
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Read time-series samples via the C API (libcosimpy's wrapper drops the last sample)."""
-    values = (ctypes.c_double * count)()
+    """Read Real or Integer time-series samples via the C API (libcosimpy's wrapper drops
+    the last sample)."""
+    real = vtype is CosimVariableType.REAL
+    ctype = ctypes.c_double if real else ctypes.c_int
+    values = (ctype * count)()
     steps = (ctypes.c_int64 * count)()
     times = (ctypes.c_int64 * count)()
     get = wrap_function(
         lib=libcosimc(),
-        funcname="cosim_observer_slave_get_real_samples",
+        funcname=f"cosim_observer_slave_get_{'real' if real else 'integer'}_samples",
         argtypes=[
             ctypes.POINTER(CosimObserver),
             ctypes.c_int,
             ctypes.c_uint32,
             ctypes.c_int64,
             ctypes.c_size_t,
-            ctypes.c_double * count,
+            ctype * count,
             ctypes.c_int64 * count,
             ctypes.c_int64 * count,
         ],
@@ -111,7 +125,8 @@ def _real_samples(
     n = get(observer.ptr(), slave, vr, 0, count, values, steps, times)
     if n < 0:
         raise RuntimeError(f"reading samples failed: {get_last_error_message()}")
-    return np.array(values[:n]), np.array(times[:n], dtype=np.int64)
+    return (np.array(values[:n], dtype=np.float64 if real else np.int64),
+            np.array(times[:n], dtype=np.int64))
 
 
 def _set_initial(
@@ -151,8 +166,10 @@ def run_libcosim(
 
     ``fmus``: component (instance) name -> .fmu path. ``parameters``: (component, variable) ->
     start value, set before initialisation with the setter of the variable's declared type.
-    ``connections``: (src component, src variable, dst component, dst variable), Real only.
-    ``record``: (component, variable) Real variables to sample.
+    ``connections``: (src component, src variable, dst component, dst variable), both ends
+    of the same type (Real, Integer, Boolean or String).
+    ``record``: (component, variable) variables to sample (the same four types): values
+    come back as float, int64, bool and object (str) arrays.
 
     Returns ``(t, values)``. ``t`` has length ``n_steps + 1`` and ``t[k] = start_time + k *
     step_size`` (k an integer). ``values[(c, v)][k]`` is the value at t_k: index 0 after
@@ -176,6 +193,8 @@ def run_libcosim(
     ex = _create_execution(start_ns, step_ns)
     observer = CosimObserver.create_time_series()
     slaves: list[CosimLocalSlave] = []
+    tmp = tempfile.mkdtemp(prefix="robot_libcosim_")
+    keep: list[CosimObserver] = []  # the file observer, if any: freed after the execution
     try:
         find = _Variables(ex, _add_slaves(ex, fmus, slaves))
         for (comp, var), value in parameters.items():
@@ -183,6 +202,7 @@ def run_libcosim(
             _set_initial(ex, idx, vr, vtype, value, f"{comp}.{var}")
         _connect(ex, find, connections)
         recorded = _observe(ex, observer, find, record)
+        files = _file_observer(ex, find, record, tmp, keep)
         if not ex.step(int(n_steps)):
             # For a failed step libcosim's message reads "<component>: <reason>".
             t_fail = ex.status().current_time / _NS
@@ -192,18 +212,25 @@ def run_libcosim(
             )
         expected_times = start_ns + step_ns * np.arange(n_steps + 1, dtype=np.int64)
         out: dict[tuple[str, str], np.ndarray] = {}
-        for (comp, var), idx, vr in recorded:
-            vals, times = _real_samples(observer, idx, vr, n_steps + 1)
+        for (comp, var), idx, vr, vtype in recorded:
+            vals, times = _samples(observer, idx, vr, n_steps + 1, vtype)
             if not np.array_equal(times, expected_times):
                 raise RuntimeError(f"{comp}.{var}: libcosim returned samples at unexpected times")
             out[(comp, var)] = vals
+        if files is not None:
+            del ex  # the file observer has written every row once both are gone
+            ex = None
+            keep.clear()
+            out.update(_read_files(tmp, files, n_steps + 1))
         return start_time + step_size * np.arange(n_steps + 1), out
     finally:
         pythonfmu_exit.guard_loaded()  # libcosim loaded them into this process
         # Destroy the execution (which frees the FMU instances) before observer and slave handles.
         del ex
         del observer
+        keep.clear()
         slaves.clear()
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _add_slaves(ex: CosimExecution, fmus: dict[str, str],
@@ -256,12 +283,27 @@ class _Variables:
         return self.index[comp], vr, vtype
 
 
+def _connect_c(vtype: CosimVariableType) -> Any:
+    """cosim_execution_connect_<type>_variables from the C API (libcosimpy 0.0.6's own
+    connect_integer_variables calls a method it does not have)."""
+    return wrap_function(
+        lib=libcosimc(),
+        funcname=f"cosim_execution_connect_{vtype.name.lower()}_variables",
+        argtypes=[ctypes.POINTER(CosimExecution), ctypes.c_int, ctypes.c_uint32,
+                  ctypes.c_int, ctypes.c_uint32],
+        restype=ctypes.c_int,
+    )
+
+
 def _connect(ex: CosimExecution, find: _Variables,
              connections: list[tuple[str, str, str, str]]) -> None:
     for src_c, src_v, dst_c, dst_v in connections:
-        si, svr, _ = find(src_c, src_v, "connection source", real_only=True)
-        di, dvr, _ = find(dst_c, dst_v, "connection target", real_only=True)
-        if ex.connect_real_variables(si, svr, di, dvr) != 0:
+        si, svr, stype = find(src_c, src_v, "connection source", real_only=False)
+        di, dvr, dtype = find(dst_c, dst_v, "connection target", real_only=False)
+        if stype is not dtype:
+            raise ValueError(f"connection {src_c}.{src_v} -> {dst_c}.{dst_v}: type mismatch: "
+                             f"{src_c}.{src_v} is {stype.name}, {dst_c}.{dst_v} is {dtype.name}")
+        if _connect_c(stype)(ex._CosimExecution__ptr, si, svr, di, dvr) != 0:
             msg = get_last_error_message()
             raise RuntimeError(f"connecting {src_c}.{src_v} -> {dst_c}.{dst_v} failed: {msg}")
 
@@ -271,8 +313,55 @@ def _observe(ex: CosimExecution, observer: CosimObserver, find: _Variables,
     """Time series of every recorded variable: ((component, variable), index, vr)."""
     if not ex.add_observer(observer):
         raise RuntimeError(f"adding the observer failed: {get_last_error_message()}")
-    recorded = [(key, *find(*key, "record", real_only=True)[:2]) for key in record]
-    for (comp, var), idx, vr in recorded:
-        if not observer.start_time_series(idx, vr, CosimVariableType.REAL):
+    recorded = [(key, *find(*key, "record", real_only=False)) for key in record]
+    recorded = [r for r in recorded if r[3] in _TIME_SERIES]
+    for (comp, var), idx, vr, vtype in recorded:
+        if not observer.start_time_series(idx, vr, vtype):
             raise RuntimeError(f"cannot observe {comp}.{var}: {get_last_error_message()}")
     return recorded
+
+
+_TIME_SERIES = (CosimVariableType.REAL, CosimVariableType.INTEGER)
+
+
+def _file_observer(ex: CosimExecution, find: _Variables, record: list[tuple[str, str]],
+                   folder: str, keep: list[CosimObserver]
+                   ) -> dict[str, list[tuple[str, CosimVariableType]]] | None:
+    """libcosim's file observer for the Boolean and String variables to record (it logs
+    every variable of every FMU into FOLDER/<component>_*.csv), or None if there are none:
+    component -> [(variable, type)]."""
+    wanted: dict[str, list[tuple[str, CosimVariableType]]] = {}
+    for comp, var in record:
+        vtype = find(comp, var, "record", real_only=False)[2]
+        if vtype not in _TIME_SERIES:
+            wanted.setdefault(comp, []).append((var, vtype))
+    if not wanted:
+        return None
+    files = CosimObserver.create_to_dir(folder)
+    if not ex.add_observer(files):
+        raise RuntimeError(f"adding the file observer failed: {get_last_error_message()}")
+    keep.append(files)
+    return wanted
+
+
+def _read_files(folder: str, wanted: dict[str, list[tuple[str, CosimVariableType]]],
+                rows: int) -> dict[tuple[str, str], np.ndarray]:
+    """The Boolean and String columns of the file observer's CSV files, row k = step k."""
+    out: dict[tuple[str, str], np.ndarray] = {}
+    for comp, variables in wanted.items():
+        stamp = re.compile(re.escape(comp) + r"_\d{8}_\d{6}_\d+\.csv")
+        found = [p for p in Path(folder).iterdir() if stamp.fullmatch(p.name)]
+        if len(found) != 1:
+            raise RuntimeError(f"{comp}: libcosim's file observer wrote {len(found)} files")
+        lines = found[0].read_text().splitlines()
+        header = lines[0].split(",")
+        table = [line.split(",") for line in lines[1:]]
+        if len(table) != rows or any(len(r) != len(header) for r in table):
+            raise RuntimeError(f"{comp}: libcosim's file observer writes Strings unquoted; "
+                               "a String with a comma or line break cannot be read back "
+                               "(use --engine fmpy)")
+        for var, vtype in variables:
+            col = [r[header.index(var)] for r in table]
+            out[(comp, var)] = (np.array([c == "1" for c in col]) if vtype is
+                                CosimVariableType.BOOLEAN else np.array(col, dtype=object))
+    return out

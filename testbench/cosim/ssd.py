@@ -2,7 +2,10 @@
 `SystemStructure`, the co-simulation engines' only input.
 
 Any .ssd or .ssp that uses FMU components, inline parameter values and plain connections,
-validated against the SSP schema that fmpy ships and parsed with fmpy's SSD reader.
+validated against the SSP schema that fmpy ships and parsed with fmpy's SSD reader. Every
+FMI 2.0 type: a connector's declared type (ssc:Real, Integer, Boolean, String, Enumeration)
+is kept, for the engines to check against the FMU's model description; parameter values
+keep theirs (an Enumeration's value is its item name, or its number).
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ NS = {
 for _prefix, _uri in NS.items():
     ET.register_namespace(_prefix, _uri)
 FMU_TYPE = "application/x-fmu-sharedlibrary"
+FMI_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration")
 
 
 class SsdError(ValueError):
@@ -34,6 +38,7 @@ class ComponentSpec:
     name: str
     fmu: Path
     parameters: dict[str, tuple[str, Any]] = field(default_factory=dict)  # name -> (type, value)
+    connectors: dict[str, str] = field(default_factory=dict)  # name -> declared type, if any
 
 
 @dataclass(frozen=True)
@@ -77,6 +82,7 @@ def read_system_structure(path: Path) -> SystemStructure:
         first = str(exc).splitlines()[1] if "\n" in str(exc) else str(exc)
         raise SsdError(f"{path}: not a valid SSP 1.0 SSD: {first}") from None
     system = handle_system(root.find("ssd:System", namespaces=NS), filename=str(path))
+    declared = _connector_types(root)
     components = []
     for el in system.elements:
         if getattr(el, "type", None) not in (FMU_TYPE, None) or not getattr(el, "source", None):
@@ -87,7 +93,7 @@ def read_system_structure(path: Path) -> SystemStructure:
             for pset in binding.parameterValues:
                 for p in pset.parameters:
                     params[p.name] = (p.type, _typed(p.type, p.value, path, el.name, p.name))
-        components.append(ComponentSpec(el.name, fmu, params))
+        components.append(ComponentSpec(el.name, fmu, params, declared.get(el.name, {})))
     connections = tuple((c.startElement, c.startConnector, c.endElement, c.endConnector)
                         for c in system.connections)
     names = [c.name for c in components]
@@ -110,6 +116,21 @@ def read_system_structure(path: Path) -> SystemStructure:
                            connections=connections, step_size=h, stop_time=t1, start_time=t0)
 
 
+def _connector_types(root: Any) -> dict[str, dict[str, str]]:
+    """component -> connector -> its declared FMI type (connectors without a type: absent;
+    ssc:Binary, which FMI 2.0 lacks, is kept by name for the engines to refuse)."""
+    out: dict[str, dict[str, str]] = {}
+    for comp in root.iterfind("ssd:System/ssd:Elements/ssd:Component", namespaces=NS):
+        types = out.setdefault(comp.get("name"), {})
+        for conn in comp.iterfind("ssd:Connectors/ssd:Connector", namespaces=NS):
+            prefix = f"{{{NS['ssc']}}}"
+            kind = next((child.tag[len(prefix):] for child in conn
+                         if isinstance(child.tag, str) and child.tag.startswith(prefix)), None)
+            if kind is not None:
+                types[conn.get("name")] = kind
+    return out
+
+
 def _number(path: Path, what: str, text: str | None) -> float:
     try:
         value = float(text)
@@ -128,12 +149,17 @@ def _positive(path: Path, what: str, text: str | None) -> float:
 
 
 def _typed(kind: str, value: str, path: Path, comp: str, name: str) -> Any:
+    if kind not in FMI_TYPES:
+        raise SsdError(f"{path}: component {comp!r}: parameter {name!r}: type {kind} is not "
+                       f"an FMI 2.0 type ({', '.join(FMI_TYPES)})")
     try:
         if kind == "Real":
             return float(value)
         if kind == "Integer":
             return int(value)
         if kind == "Boolean":
+            if value not in ("true", "false", "1", "0"):
+                raise ValueError(value)
             return value in ("true", "1")
         return value
     except (TypeError, ValueError):
@@ -141,5 +167,5 @@ def _typed(kind: str, value: str, path: Path, comp: str, name: str) -> Any:
                        f"value {value!r}") from None
 
 
-__all__ = ["FMU_TYPE", "NS", "SsdError", "SystemStructure", "ComponentSpec", "qname",
+__all__ = ["FMI_TYPES", "FMU_TYPE", "NS", "SsdError", "SystemStructure", "ComponentSpec", "qname",
            "read_system_structure"]
