@@ -122,6 +122,7 @@ from dataclasses import dataclass, field
 class FlakyParams:
     w_max: float = field(default=15.0, metadata={"unit": "rad/s", "description": "limit"})
     fail_at: float = field(default=0.5, metadata={"unit": "s", "description": "failure time"})
+    mode: str = field(default="clip", metadata={"unit": "1", "description": "as Saturation's"})
 
 
 class FlakySaturation:
