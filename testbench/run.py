@@ -15,7 +15,7 @@ from pathlib import Path
 
 from .cosim.execute import EngineError
 from .experiments.runner import RunJob, run_jobs
-from .experiments.summary import summarise
+from .experiments.summary import cross_claims, summarise
 from .loop.engines import ENGINES, NATIVE_ALGORITHM, RunOptions, check_options
 from .loop.system import (
     TTC_CLASSES,
@@ -170,20 +170,31 @@ def _report_errors(results: list[dict]) -> None:
 
 def _print_record(rec: dict) -> None:
     seeds = f"{len(rec.get('seeds', [1]))} seeds" if "seeds" in rec else f"seed {rec['seed']}"
+    head = f"scenario {rec['scenario']} / {rec['controller']} / {seeds}"
     if rec["verdict"] == "error":
-        print(f"scenario {rec['scenario']} / {rec['controller']} / {seeds}: ERROR")
+        print(f"{head}: ERROR")
         return
-    print(f"scenario {rec['scenario']} / {rec['controller']} / {seeds}: MSE "
-          f"{_num(rec['mse_cm2'], '.1f')} cm^2, RMSE {_num(rec['rmse_cm'], '.2f')} cm, max "
-          f"{_num(rec['max_error_cm'], '.1f')} cm, clearance "
-          f"{_num(rec['min_clearance_m'], '.3f')} m "
-          f"-> {rec['verdict'].upper()}"
-          + (" (a collision this scenario accepts: a known result)"
-             if rec["collision"] and rec["verdict"] == "pass" else ""))
-    for c in rec["checks"]:
-        if not c["passed"] or "seeds" not in rec:
-            print(f"    {'PASS' if c['passed'] else 'FAIL'} {c['name']}: {c['value']} "
-                  f"(bound {c['bound']}, seed {c['seed']})")
+    collided = (f"COLLIDES ({rec['collisions']} of {len(rec.get('seeds', [1]))} seeds)"
+                if rec["collision"] else "no collision")
+    print(f"{head}: MSE {_num(rec['mse_cm2'], '.1f')} cm^2, RMSE {_num(rec['rmse_cm'], '.2f')} "
+          f"cm, max {_num(rec['max_error_cm'], '.1f')} cm, clearance "
+          f"{_num(rec['min_clearance_m'], '.3f')} m, {collided}; guards "
+          f"{'hold' if rec['verdict'] == 'pass' else 'FAIL'}")
+    for c in rec["claims"]:
+        print(f"    claim {c['id']} {c['claim']}: {c['verdict']} ({c['evidence']})")
+    for g in rec["guards"]:
+        print(f"    guard {g['name']} <= {g['bound']:g}: {'PASS' if g['passed'] else 'FAIL'} "
+              f"({g['evidence']})")
+
+
+def _attach(records: list[dict], claims: list[dict]) -> None:
+    """Each cross claim (C1-C3) into the records it concerns, once, and printed once."""
+    for c in claims:
+        cells = {tuple(x) for x in c.pop("cells")}
+        for rec in records:
+            if (rec["scenario"], rec["controller"]) in cells:
+                rec["claims"].append(c)
+        print(f"claim {c['id']} {c['claim']}: {c['verdict']} ({c['evidence']})")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -222,12 +233,14 @@ def main(argv: list[str] | None = None) -> int:
     for res in results:
         groups.setdefault((res["system"].scenario.name, res["system"].controller), []).append(res)
     records = [summarise(g, opts) for g in groups.values()]
+    for rec in records:
+        rec["claims"] = [{k: v for k, v in c.items() if k != "cells"} for c in rec["claims"]]
+        _print_record(rec)
+    _attach(records, cross_claims(results))
     (out / "summary.json").write_text(json.dumps(records, indent=2, allow_nan=False) + "\n")
     from .report.table3 import table3_markdown
 
     (out / "table3.md").write_text(table3_markdown(records))
-    for rec in records:
-        _print_record(rec)
     if args.figures:
         _figures(jobs, results, out)
     print(f"wrote {out / 'summary.json'}, {out / 'table3.md'}")

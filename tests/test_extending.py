@@ -162,8 +162,9 @@ def test_run_cli_takes_controller_toy_and_marks_it_a_reference(toy, tmp_path, ca
     capsys.readouterr()
     (rec,) = json.loads((out / "summary.json").read_text())
     assert rec["controller"] == "toy" and rec["steps"] == 3500
-    # no [acceptance.toy] table: only the collision is checked, and the verdict follows it
-    assert [c["name"] for c in rec["checks"]] == ["collision"]
+    # no [acceptance.toy] table: only a zero collision rate is guarded, and the verdict
+    # follows it
+    assert [c["name"] for c in rec["guards"]] == ["max_collision_rate"]
     assert code == (1 if rec["collision"] else 0)
     assert "| I | TOY (reference) | - |" in (out / "table3.md").read_text()
 

@@ -281,4 +281,4 @@ def test_scenario_I_with_the_reference_controller_does_not_collide():
     from testbench.experiments.metrics import compute_metrics
 
     m = compute_metrics(rec, sc.obstacles, 0.15)
-    assert not m.collision and m.rmse_cm < sc.acceptance_for("kanayama").max_rmse_cm
+    assert not m.collision and m.rmse_cm < sc.acceptance_for("kanayama").max_mean_rmse_cm

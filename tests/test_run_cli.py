@@ -39,13 +39,24 @@ def test_default_run_has_every_record_field_and_verdict(default_run):
     for r in records:
         assert set(CONTRACT) <= set(r)
         assert r["engine"] == "fmpy" and r["algorithm"] == "gauss-seidel"
-        assert r["verdict"] == "pass" and r["checks"]
+        assert r["verdict"] == "pass" and r["guards"]
         assert r["steps"] == 3500 and r["ts"] == 0.01
     by = {(r["scenario"], r["controller"]): r for r in records}
     assert not by[("I", "pi")]["collision"] and not by[("I", "flc")]["collision"]
     assert not by[("II", "flc")]["collision"]
-    # known and documented (docs/results.md): the PI's heading term drowns the OAC
+    # known and documented (docs/results.md): the PI's heading term drowns the OAC. A
+    # finding, not an error: the claim is NOT REPRODUCED, the guards hold, exit 0
     assert by[("II", "pi")]["collision"]
+    c4 = by[("II", "pi")]["claims"][0]
+    assert c4["id"] == "C4" and c4["verdict"] == "NOT REPRODUCED"
+    assert "NOT REPRODUCED" in res.stdout and "C4" in res.stdout
+
+
+def test_a_collision_is_never_printed_as_a_pass(default_run):
+    res, _ = default_run
+    for line in res.stdout.splitlines():
+        if "COLLIDES" in line:
+            assert "PASS" not in line and "guards" in line
 
 
 def test_mse_in_summary_is_recomputed_from_the_csv(default_run):
@@ -88,7 +99,7 @@ def test_a_parameter_that_breaks_tracking_fails_the_verdict(tmp_path):
     assert res.returncode == 1
     (r,) = json.loads((tmp_path / "summary.json").read_text())
     assert r["verdict"] == "fail"
-    assert any(not c["passed"] and c["name"] == "rmse_cm" for c in r["checks"])
+    assert any(not c["passed"] and c["name"] == "max_mean_rmse_cm" for c in r["guards"])
 
 
 def test_missing_fmu_is_one_line_and_exit_2(tmp_path):

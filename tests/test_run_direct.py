@@ -216,6 +216,9 @@ def test_cli_run_with_collision_fails_the_verdict(tmp_path):
     assert p.returncode == 1, p.stderr
     (r,) = json.loads((out / "summary.json").read_text())
     assert r["collision"] is True and r["min_clearance_m"] < 0.0 and r["verdict"] == "fail"
+    rate = next(g for g in r["guards"] if g["name"] == "max_collision_rate")
+    assert not rate["passed"] and rate["bound"] == 0.04
+    assert r["claims"] == []  # the paper claims nothing about a run without the OAC
 
 
 def test_cli_same_seed_same_bytes(tmp_path):

@@ -119,7 +119,7 @@ vy = 0.0
 note = "one"
 
 [acceptance.flc]
-no_collision = true
+max_collision_rate = 0.0
 """
 
 
@@ -136,9 +136,14 @@ BAD_FILES = {
     "unknown_robot_key": (_edit("x0 = 1.85\n", "x0 = 1.85\nz0 = 1.0\n"), "robot.z0"),
     "unknown_obstacle_key": (_edit('note = "one"\n', 'note = "one"\nmass = 3\n'),
                              "obstacles[0].mass"),
-    "unknown_acceptance_key": (_edit("no_collision = true\n",
-                                     "no_collision = true\nmax_speed = 1\n"),
+    "unknown_acceptance_key": (_edit("max_collision_rate = 0.0\n",
+                                     "max_collision_rate = 0.0\nmax_speed = 1\n"),
                                "acceptance.flc.max_speed"),
+    "old_acceptance_key": (_edit("max_collision_rate = 0.0\n", "no_collision = true\n"),
+                           "acceptance.flc.no_collision"),
+    "collision_rate_above_one": (_edit("max_collision_rate = 0.0\n",
+                                       "max_collision_rate = 1.5\n"),
+                                 "acceptance.flc.max_collision_rate"),
     "negative_radius": (_edit("r = 0.2\n", "r = -0.2\n"), "obstacles[0].r"),
     "zero_radius": (_edit("r = 0.2\n", "r = 0\n"), "obstacles[0].r"),
     "start_outside_arena": (_edit("x0 = 1.85\n", "x0 = 7.5\n"), "robot.x0"),

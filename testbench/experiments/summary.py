@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from ..loop.engines import RunOptions
-from .acceptance import check_run
+from . import verdicts as V
 
 METRICS = ("mse_cm2", "rmse_cm", "max_error_cm", "min_clearance_m", "mae_cm", "u_noise_rad_s",
            "saturated_share")
@@ -26,28 +26,24 @@ def clean(value: Any) -> Any:
     return value
 
 
-def _runs_and_checks(group: list[dict]) -> tuple[list[dict], list[dict]]:
-    first = group[0]["system"]
-    acceptance = first.scenario.acceptance_for(first.controller)
-    runs, checks = [], []
+def _runs(group: list[dict]) -> list[dict]:
+    out = []
     for g in group:
         s = g["system"]
         if "metrics" not in g:
-            runs.append({"seed": s.seed, "error": g["error"], "verdict": "error"})
-            continue
-        c = check_run(g["metrics"], acceptance)
-        checks += [{"seed": s.seed, **asdict(x)} for x in c]
-        runs.append({"seed": s.seed, **asdict(g["metrics"]), "wall_s": g["wall_s"],
-                     "verdict": "pass" if all(x.passed for x in c) else "fail"})
-    return runs, checks
+            out.append({"seed": s.seed, "error": g["error"]})
+        else:
+            out.append({"seed": s.seed, **asdict(g["metrics"]), "wall_s": g["wall_s"]})
+    return out
 
 
 def summarise(group: list[dict], opts: RunOptions) -> dict:
-    """One summary record per scenario and controller over its seeds."""
+    """One summary record per scenario and controller over its seeds, with its claims
+    (a finding) and its regression guards (the verdict)."""
     first = group[0]["system"]
     sc = first.scenario
     ok = [g for g in group if "metrics" in g]
-    runs, checks = _runs_and_checks(group)
+    runs = _runs(group)
     rec = {"scenario": sc.name, "controller": first.controller, "seed": first.seed,
            "ts": sc.ts, "steps": sc.steps, "engine": opts.engine, "algorithm": opts.algorithm}
     for key in (*METRICS, "collision", "wall_s"):
@@ -61,13 +57,29 @@ def summarise(group: list[dict], opts: RunOptions) -> dict:
     if len(group) > 1:
         rec["seeds"] = [g["system"].seed for g in group]
         rec["runs"] = runs
+    rec["collisions"] = sum(bool(g["metrics"].collision) for g in ok)
+    oac_on = first.component("cc").params.K2_max > 0.0
+    claim = V.collision_claim(sc.name, first.controller, runs, oac_on)
+    rec["claims"] = [] if claim is None else [asdict(claim)]
+    guards = V.guards(runs, sc.acceptance_for(first.controller))
+    rec["guards"] = [asdict(x) for x in guards]
     errors = [r for r in runs if r.get("error")]
     rec["verdict"] = "error" if errors else (
-        "pass" if all(r["verdict"] == "pass" for r in runs) else "fail")
+        "pass" if all(x.passed for x in guards) else "fail")
     if errors:
         rec["error"] = errors[0]["error"]
-    rec["checks"] = checks
     return clean(rec)
 
 
-__all__ = ["METRICS", "clean", "summarise"]
+def cross_claims(results: list[dict]) -> list[dict]:
+    """C1-C3 over the records' runs (testbench/experiments/verdicts.py)."""
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for res in results:
+        s = res["system"]
+        if "metrics" in res and s.component("cc").params.K2_max > 0.0:
+            groups.setdefault((s.scenario.name, s.controller), []).append(
+                {"seed": s.seed, **asdict(res["metrics"])})
+    return [clean(asdict(c)) for c in V.cross_claims(groups)]
+
+
+__all__ = ["METRICS", "clean", "cross_claims", "summarise"]

@@ -38,12 +38,13 @@ class Obstacle:
 
 @dataclass(frozen=True)
 class Acceptance:
-    """Bounds one run must meet; None means not checked."""
+    """Regression guards over a run's seeds (testbench/experiments/verdicts.py); None means
+    not checked. Without a table a controller gets max_collision_rate = 0: any collision
+    FAILs."""
 
-    max_mse_cm2: float | None = None
-    max_rmse_cm: float | None = None
-    min_clearance_m: float | None = None
-    no_collision: bool = True
+    max_mean_mse_cm2: float | None = None
+    max_mean_rmse_cm: float | None = None
+    max_collision_rate: float | None = 0.0
 
 
 @dataclass(frozen=True)
@@ -93,7 +94,7 @@ class _Table:
         return self.data[key]
 
     def number(self, key: str, default: Any = ..., *, lo: float | None = None,
-               lo_open: bool = False) -> float:
+               lo_open: bool = False, hi: float | None = None) -> float:
         value = self.raw(key, default)
         if value is None:
             return value
@@ -104,6 +105,8 @@ class _Table:
         if lo is not None and (value <= lo if lo_open else value < lo):
             raise ScenarioError(self.path, self._name(key),
                                 f"{value!r} must be {'>' if lo_open else '>='} {lo}")
+        if hi is not None and value > hi:
+            raise ScenarioError(self.path, self._name(key), f"{value!r} must be <= {hi}")
         return float(value)
 
     def table(self, key: str, default: Any = ...) -> _Table:
@@ -128,19 +131,23 @@ def _inside(path: Path, where: str, p: tuple[float, float], arena: tuple[float, 
         raise ScenarioError(path, where, f"({p[0]:g}, {p[1]:g}) m is outside the arena")
 
 
+_RENAMED = {"max_mse_cm2": "max_mean_mse_cm2", "max_rmse_cm": "max_mean_rmse_cm",
+            "min_clearance_m": "max_collision_rate", "no_collision": "max_collision_rate"}
+
+
 def _acceptance(top: _Table) -> dict[str, Acceptance]:
     acc = top.table("acceptance", {})
     out = {}
     for ctrl in list(acc.data):  # one table per controller (names: loop/system.py)
         t = acc.table(ctrl, {})
-        no_collision = t.raw("no_collision", True)
-        if not isinstance(no_collision, bool):
-            raise ScenarioError(top.path, f"acceptance.{ctrl}.no_collision", "must be true/false")
+        for old, new in _RENAMED.items():
+            if old in t.data:
+                raise ScenarioError(top.path, f"acceptance.{ctrl}.{old}", "the guards are "
+                                    f"statistical over seeds now: use {new} (README)")
         out[ctrl] = Acceptance(
-            max_mse_cm2=t.number("max_mse_cm2", None, lo=0.0),
-            max_rmse_cm=t.number("max_rmse_cm", None, lo=0.0),
-            min_clearance_m=t.number("min_clearance_m", None),
-            no_collision=no_collision,
+            max_mean_mse_cm2=t.number("max_mean_mse_cm2", None, lo=0.0),
+            max_mean_rmse_cm=t.number("max_mean_rmse_cm", None, lo=0.0),
+            max_collision_rate=t.number("max_collision_rate", None, lo=0.0, hi=1.0),
         )
         t.done()
     acc.done()
