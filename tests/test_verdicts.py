@@ -56,3 +56,26 @@ def test_guards_bound_the_mean_and_the_collision_rate():
                                                                              abs=5e-3)
     # no collision in one seed passes a zero bound's lower-end test (lower end 0)
     assert V.guards(_runs([10.0]), Acc(max_collision_rate=0.0))[0].passed
+
+
+def test_run_scenario_ii_pi_reports_c4_not_reproduced_and_exits_0(tmp_path):
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    res = subprocess.run([sys.executable, "-m", "testbench.run", "--engine", "direct",
+                          "--scenario", "II", "--controller", "pi", "--no-figures", "--out",
+                          str(tmp_path)], cwd=root, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr  # a claim that fails is a finding, not an error
+    assert "claim C4 with the OAC no collision (Scenario II, PI): NOT REPRODUCED" in res.stdout
+    (rec,) = json.loads((tmp_path / "summary.json").read_text())
+    assert rec["collision"] and rec["verdict"] == "pass"
+    assert [c["verdict"] for c in rec["claims"]] == ["NOT REPRODUCED"]
+    # a guard that fails still exits 1
+    res = subprocess.run([sys.executable, "-m", "testbench.run", "--engine", "direct",
+                          "--scenario", "II", "--controller", "pi", "--set", "pi.Kp=0",
+                          "--no-figures", "--out", str(tmp_path / "g")], cwd=root,
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 1 and "guard max_mean_rmse_cm <= 17.3: FAIL" in res.stdout

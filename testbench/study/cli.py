@@ -38,6 +38,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--max-product", type=int, default=16, metavar="N",
                    help="at most N points of the product stage (default 16)")
     p.add_argument("--no-product", action="store_true", help="one factor at a time only")
+    p.add_argument("--no-reference", action="store_true",
+                   help="skip the reference controller's cells (kanayama)")
     p.add_argument("--resume", action="store_true")
     p.add_argument("--fmu-dir", type=Path, default=Path("build") / "fmus")
     p.add_argument("--out", type=Path, default=Path("results") / "study")
@@ -88,6 +90,11 @@ def main(argv: list[str] | None = None) -> int:
             tables[0].to_pylist(), readings, args.max_product)
         if extra:
             tables.append(_stage(_plan(args, extra, "product"), args, args.out / "product"))
+        if not (args.quick or args.no_reference):
+            ref = tuple(r for r in readings if r is P.DEFAULT or P.matters_for(r, P.REFERENCE))
+            plan = P.StudyPlan(args.out / "reference.plan", ref, P.REFERENCE_CELLS,
+                               tuple(range(1, 1 + args.seeds)))
+            tables.append(_stage(plan, args, args.out / "reference"))
     except (BadInput, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

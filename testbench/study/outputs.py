@@ -11,6 +11,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+from ..experiments.stats import mean_ci
 from . import claims as C
 from .plan import Reading, combine
 
@@ -81,6 +82,25 @@ def runaways(rows: list[dict[str, Any]], reading: str) -> list[str]:
     return [c for c in data.by_cell if data.mean(c, "rmse_cm") > RUNAWAY_RMSE_CM]
 
 
+def reference(rows: list[dict[str, Any]], readings: tuple[Reading, ...]) -> list[dict]:
+    """The reference controller's cells per reading: mean RMSE and collision rate."""
+    from .plan import REFERENCE_CELLS
+
+    out = []
+    for r in readings:
+        data = C.Rows(rows, r.id)
+        cells = {}
+        for cell, *_ in REFERENCE_CELLS:
+            if not data.has(cell):
+                continue
+            est = mean_ci([x["rmse_cm"] for x in data.by_cell[cell].values()])
+            cells[cell] = {"rmse_cm": est.value, "rmse_ci": (est.low, est.high),
+                           "collisions": C.collisions(data, [cell])[2]}
+        if cells:
+            out.append({"reading": r.id, "cells": cells})
+    return out
+
+
 def findings(rows: list[dict[str, Any]], readings: tuple[Reading, ...]) -> dict[str, Any]:
     matrix = {r.id: {v.claim: {"verdict": v.verdict, "evidence": v.evidence}
                      for v in verdicts(rows, r.id)} for r in readings}
@@ -98,6 +118,7 @@ def findings(rows: list[dict[str, Any]], readings: tuple[Reading, ...]) -> dict[
             "most_claims_hold": max(holds, key=holds.get) if holds else None,
             "claims_holding": holds, "fmu_check": fmu_check(rows), "seeds": len(seeds),
             "runaways": {r.id: runaways(rows, r.id) for r in readings},
+            "reference": reference(rows, readings),
             "failed_runs": sum(r["status"] != "ok" for r in rows), "runs": len(rows)}
 
 

@@ -67,6 +67,17 @@ CELLS = (
     ("I/pi/Kp=8", "I", "pi", (("pi.Kp", 8.0),)),
 )
 QUICK_CELLS = ("I/pi", "I/flc", "II/pi", "II/flc", "II/pi/noOAC", "II/flc/noOAC")
+# The reference controller (docs/extending.md): beside the claims, not one of them.
+REFERENCE = "kanayama"
+REFERENCE_CELLS = tuple((f"{sc}/{REFERENCE}", sc, REFERENCE, ()) for sc in ("I", "II", "III"))
+
+
+def matters_for(reading: Reading, controller: str) -> bool:
+    """Whether a reading changes anything in a run of this controller."""
+    from ..loop.system import applies_to
+
+    return reading.scenario_ii != "II" or any(applies_to(k, controller)
+                                              for k, _ in reading.settings)
 
 
 def combine(readings: list[Reading]) -> Reading:
@@ -121,5 +132,5 @@ class StudyPlan:
                     index += 1
 
 
-__all__ = ["ALTERNATIVES", "CELLS", "DEFAULT", "QUICK_CELLS", "READINGS", "Reading",
-           "StudyPlan", "combine"]
+__all__ = ["ALTERNATIVES", "CELLS", "DEFAULT", "QUICK_CELLS", "READINGS", "REFERENCE",
+           "REFERENCE_CELLS", "Reading", "StudyPlan", "combine", "matters_for"]
