@@ -53,6 +53,23 @@ def validate(params: Any) -> None:
             raise ValueError(f"{owner}.{f.name} = {value!r}: must be <= {hi}")
 
 
+class Stateless:
+    """The state protocol of a block without state, said once: nothing to reset, to
+    advance in a step, to save or to restore (the FMU adapter calls these on every block)."""
+
+    def reset(self) -> None:
+        pass
+
+    def step(self, t: float, dt: float, u: Any = ()) -> None:
+        pass
+
+    def get_state(self) -> dict:
+        return {}
+
+    def set_state(self, state: dict) -> None:
+        pass
+
+
 def wrap_angle(a: float) -> float:
     """Wrap an angle to [-pi, pi); the controllers compare headings with it."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi

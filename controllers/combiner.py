@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from ._params import param, validate
+from ._params import Stateless, param, validate
 
 
 @dataclass(frozen=True)
@@ -26,7 +26,7 @@ def weights(p: CcParams, d: float) -> tuple[float, float]:
     return k1, k2
 
 
-class Combiner:
+class Combiner(Stateless):
     """w_L = K1 w_Lt - K2 dw, w_D = K1 w_Dt + K2 dw (eq. 7)."""
 
     INPUTS = (
@@ -46,19 +46,7 @@ class Combiner:
         self.params = params if params is not None else CcParams()
         validate(self.params)
 
-    def reset(self) -> None:
-        pass
-
     def outputs(self, t: float, u: Sequence[float]) -> tuple[float, float]:
         w_lt, w_dt, dw, d = u
         k1, k2 = weights(self.params, d)
         return (k1 * w_lt - k2 * dw, k1 * w_dt + k2 * dw)
-
-    def step(self, t: float, dt: float, u: Sequence[float]) -> None:
-        pass
-
-    def get_state(self) -> dict:
-        return {}
-
-    def set_state(self, state: dict) -> None:
-        pass

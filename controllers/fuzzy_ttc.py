@@ -6,7 +6,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from ._params import param, validate, wrap_angle
+from ._params import Stateless, param, validate, wrap_angle
 from .fuzzy import build_ttc_system
 
 
@@ -32,7 +32,7 @@ def flc_inputs(u: Sequence[float], distance_scale: float = 1.0) -> dict[str, flo
     }
 
 
-class FuzzyTtc:
+class FuzzyTtc(Stateless):
     """Stateless: w_Dt = K_v v + K_omega w, w_Lt = K_v v - K_omega w (eq. 5)."""
 
     INPUTS = (
@@ -55,19 +55,7 @@ class FuzzyTtc:
         validate(self.params)
         self.fis = build_ttc_system()
 
-    def reset(self) -> None:
-        pass
-
     def outputs(self, t: float, u: Sequence[float]) -> tuple[float, float]:
         p = self.params
         v, w = self.fis.evaluate(flc_inputs(u, p.distance_scale))
         return (p.K_v * v - p.K_omega * w, p.K_v * v + p.K_omega * w)
-
-    def step(self, t: float, dt: float, u: Sequence[float]) -> None:
-        pass
-
-    def get_state(self) -> dict:
-        return {}
-
-    def set_state(self, state: dict) -> None:
-        pass

@@ -11,7 +11,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from ._params import param, validate, wrap_angle
+from ._params import Stateless, param, validate, wrap_angle
 
 # Critical damping of the linearised error dynamics with the output filter G_F in the
 # loop (docs/choices.md #20): tau_F = 0.2 s, design speed v_d = 0.4 m/s (the reference's
@@ -42,7 +42,7 @@ def robot_frame_errors(u: Sequence[float]) -> tuple[float, float, float]:
     return c * dx + s * dy, -s * dx + c * dy, wrap_angle(phi_ref - phi)
 
 
-class KanayamaTtc:
+class KanayamaTtc(Stateless):
     """Stateless: v = v_r cos e_theta + K_x e_x, omega = omega_r + v_r (K_y e_y + K_theta
     sin e_theta), v_r = |v*|; wheels from eq. 1: w_Lt = (v - b omega) / r,
     w_Dt = (v + b omega) / r. Tested in tests/test_kanayama.py."""
@@ -69,9 +69,6 @@ class KanayamaTtc:
         self.params = params if params is not None else KanayamaParams()
         validate(self.params)
 
-    def reset(self) -> None:
-        pass
-
     def outputs(self, t: float, u: Sequence[float]) -> tuple[float, float]:
         p = self.params
         e_x, e_y, e_theta = robot_frame_errors(u)
@@ -79,12 +76,3 @@ class KanayamaTtc:
         v = v_r * math.cos(e_theta) + p.K_x * e_x
         omega = u[5] + v_r * (p.K_y * e_y + p.K_theta * math.sin(e_theta))
         return ((v - p.b * omega) / p.r, (v + p.b * omega) / p.r)
-
-    def step(self, t: float, dt: float, u: Sequence[float]) -> None:
-        pass
-
-    def get_state(self) -> dict:
-        return {}
-
-    def set_state(self, state: dict) -> None:
-        pass

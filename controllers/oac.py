@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from ._params import param, validate, wrap_angle
+from ._params import Stateless, param, validate, wrap_angle
 from .fuzzy import build_oac_system
 
 
@@ -14,7 +14,7 @@ class OacParams:
     K_Delta: float = param(13.5, "rad/s", "output gain K_Delta (eq. 6)", lo=0.0, tunable=True)
 
 
-class Oac:
+class Oac(Stateless):
     """dw = K_Delta * dw_bar; silent (dw = 0) when the nearest obstacle is not near."""
 
     INPUTS = (
@@ -29,18 +29,6 @@ class Oac:
         validate(self.params)
         self.fis = build_oac_system()
 
-    def reset(self) -> None:
-        pass
-
     def outputs(self, t: float, u: Sequence[float]) -> tuple[float]:
         (dw,) = self.fis.evaluate({"distance": u[0], "angle": wrap_angle(u[1])})
         return (self.params.K_Delta * dw,)
-
-    def step(self, t: float, dt: float, u: Sequence[float]) -> None:
-        pass
-
-    def get_state(self) -> dict:
-        return {}
-
-    def set_state(self, state: dict) -> None:
-        pass

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from ._params import param, parse_rows, validate
+from ._params import Stateless, param, parse_rows, validate
 
 
 @dataclass(frozen=True)
@@ -21,7 +21,7 @@ class VehicleParams:
                             lo=0.0, lo_open=True)
 
 
-class VirtualVehicle:
+class VirtualVehicle(Stateless):
     """Path: a cubic spline through the via points over the chord-length parameter;
     timing: the quintic rest-to-rest law s = 10 tau^3 - 15 tau^4 + 6 tau^5, so speed and
     acceleration are zero at start and goal and the heading is defined everywhere."""
@@ -57,9 +57,6 @@ class VirtualVehicle:
                       for i in range(self.spline.c.shape[1]) for c in [self.spline.c]]
         self.reset()
 
-    def reset(self) -> None:
-        pass
-
     def outputs(self, t: float, u: Sequence[float] = ()) -> tuple[float, ...]:
         tau = min(max(t / self.params.T_travel, 0.0), 1.0)
         s = tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
@@ -75,12 +72,3 @@ class VirtualVehicle:
         ddy = 6.0 * b0 * h + 2.0 * b1
         omega = (dx * ddy - dy * ddx) / (dx * dx + dy * dy) * s_dot
         return (x, y, math.atan2(dy, dx), dx * s_dot, dy * s_dot, omega)
-
-    def step(self, t: float, dt: float, u: Sequence[float] = ()) -> None:
-        pass
-
-    def get_state(self) -> dict:
-        return {}
-
-    def set_state(self, state: dict) -> None:
-        pass

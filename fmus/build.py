@@ -1,4 +1,5 @@
-"""`python -m fmus.build [--out DIR] [--force] [NAME ...]`: build the FMUs, only what changed."""
+"""`python -m fmus.build [--fmi 2|3] [--out DIR] [--force] [NAME ...]`: build the FMUs (FMI 2.0
+with pythonfmu into build/fmus/, FMI 3.0 with pythonfmu3 into build/fmus3/), only what changed."""
 
 from __future__ import annotations
 
@@ -54,10 +55,15 @@ def build_one(spec: FmuSpec, out: Path) -> Path:
 
 
 def build_all(out: Path = DEFAULT_OUT, names: list[str] | None = None, force: bool = False,
-              verbose: bool = True) -> dict[str, Path]:
+              verbose: bool = True, fmi: int = 2) -> dict[str, Path]:
     """Build what changed, in a subprocess: pythonfmu's builder imports the entry scripts
     and, in a process that already runs FMUs, would find an FMU's bundled copy of
-    pythonfmu (without binaries) first on sys.path."""
+    pythonfmu (without binaries) first on sys.path. `fmi=3`: the FMI 3.0 FMUs
+    (fmus/fmi3/build3.py)."""
+    if fmi == 3:
+        from .fmi3.build3 import build_all3
+
+        return build_all3(out, names, force, verbose)
     specs = [BY_NAME[n] for n in names] if names else list(FMUS)
     stale = [s.model_name for s in specs if force or not is_up_to_date(s, out)]
     if stale:
@@ -81,7 +87,10 @@ def build_all(out: Path = DEFAULT_OUT, names: list[str] | None = None, force: bo
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m fmus.build", description=__doc__)
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    p.add_argument("--fmi", type=int, choices=(2, 3), default=2,
+                   help="FMI version: 2 (pythonfmu, default) or 3 (pythonfmu3)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="default build/fmus (FMI 2.0), build/fmus3 (FMI 3.0)")
     p.add_argument("--force", action="store_true", help="rebuild even if up to date")
     p.add_argument("--in-process", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--specs", default=None, help=argparse.SUPPRESS)  # JSON, with --in-process
@@ -94,10 +103,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.in_process:  # the worker of build_all: a fresh interpreter
         todo = ([FmuSpec(**d) for d in json.loads(args.specs)] if args.specs else
                 [BY_NAME[name] for name in args.names or list(BY_NAME)])
+        builder = build_one
+        if args.fmi == 3:
+            from .fmi3.build3 import build_one3 as builder
         for spec in todo:
-            build_one(spec, args.out)
+            builder(spec, args.out)
         return 0
-    build_all(args.out, args.names, args.force)
+    if args.out is None:
+        args.out = DEFAULT_OUT if args.fmi == 2 else Path("build") / "fmus3"
+    build_all(args.out, args.names, args.force, fmi=args.fmi)
     return 0
 
 

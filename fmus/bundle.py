@@ -2,10 +2,10 @@
 
 pythonfmu runs every FMU in one shared interpreter, so two FMUs that bundle a module
 under the same name would silently run whichever was imported first. Each FMU
-therefore carries `robotfmu_<model>/` (adapter.py and, of controllers/ and plant/, just
-the modules its block imports, found by following its relative imports) and an entry
-script `robotfmu_<model>_slave.py`; the blocks use relative imports only, so the copy
-works under its new name. The third-party packages those modules import become the
+therefore carries `robotfmu_<model>/` (adapter.py, _blockcore.py and, of controllers/
+and plant/, just the modules its block imports, found by following its relative imports)
+and an entry script `robotfmu_<model>_slave.py`; the blocks use relative imports only, so
+the copy works under its new name. The third-party packages those modules import become the
 FMU's requirements.txt, and only they enter its rebuild hash. The entry script carries
 fmus/startup.py's checks, so that an FMU which cannot start on a host logs why.
 """
@@ -24,8 +24,9 @@ from pathlib import Path
 from .catalogue import DEFAULT_STEP_SIZE_S, DEFAULT_STOP_TIME_S, FmuSpec
 
 ROOT = Path(__file__).resolve().parent.parent
-BUILD_FILES = tuple(ROOT / "fmus" / n for n in ("adapter.py", "bundle.py", "reference.py",
-                                                  "catalogue.py", "build.py", "startup.py"))
+BUILD_FILES = tuple(ROOT / "fmus" / n for n in ("adapter.py", "_blockcore.py", "bundle.py",
+                                                  "reference.py", "catalogue.py", "build.py",
+                                                  "startup.py"))
 
 # pythonfmu 0.7.0 re-executes an FMU's entry script at every fmi2Instantiate and then
 # drops a reference to the module's globals that it never took (Py_DECREF of the
@@ -161,7 +162,8 @@ def stage(spec: FmuSpec, where: Path, digest: str) -> tuple[Path, list[Path]]:
     pkg.mkdir(parents=True)
     doc = f'"""Private copy of the robot stack for {spec.model_name}."""\n'
     (pkg / "__init__.py").write_text(doc)
-    shutil.copy2(ROOT / "fmus" / "adapter.py", pkg / "adapter.py")
+    for name in ("adapter.py", "_blockcore.py"):
+        shutil.copy2(ROOT / "fmus" / name, pkg / name)
     files, requirements = block_files(spec)
     base = package_dir(spec.module.split(".")[0]).parent
     for f in files:

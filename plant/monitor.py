@@ -14,7 +14,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from ._params import param, validate
+from ._params import Stateless, param, validate
 from .obstacle_sensor import NOTHING_IN_SIGHT_M, parse_obstacles
 
 
@@ -25,7 +25,7 @@ class MonitorParams:
     b: float = param(0.15, "m", "radius of the robot's circular body (half its width)", lo=0.0)
 
 
-class Monitor:
+class Monitor(Stateless):
     """Stateless, direct feedthrough: error(t) = |(x*, y*) - (x, y)|, clearance(t) = min over
     obstacles of |centre(t) - (x, y)| - r - b (negative on contact)."""
 
@@ -48,21 +48,9 @@ class Monitor:
         validate(self.params)
         self.obstacles = parse_obstacles(self.params.obstacles)
 
-    def reset(self) -> None:
-        pass
-
     def outputs(self, t: float, u: Sequence[float]) -> tuple[float, float]:
         x, y, x_ref, y_ref = u
         gap = NOTHING_IN_SIGHT_M
         for ox, oy, r, vx, vy in self.obstacles:
             gap = min(gap, math.hypot(x - (ox + vx * t), y - (oy + vy * t)) - r - self.params.b)
         return (math.hypot(x_ref - x, y_ref - y), gap)
-
-    def step(self, t: float, dt: float, u: Sequence[float]) -> None:
-        pass
-
-    def get_state(self) -> dict:
-        return {}
-
-    def set_state(self, state: dict) -> None:
-        pass

@@ -6,7 +6,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from ._params import param, parse_rows, validate, wrap_angle
+from ._params import Stateless, param, parse_rows, validate, wrap_angle
 
 NOTHING_IN_SIGHT_M = 1.0e6
 
@@ -32,7 +32,7 @@ class SensorParams:
     b: float = param(0.15, "m", "radius of the robot's circular body (half its width)", lo=0.0)
 
 
-class ObstacleSensor:
+class ObstacleSensor(Stateless):
     """Ideal on-board sensor (the paper puts noise only on the pose): reads the true pose
     and returns the gap between the robot's circular body (radius b) and the nearest
     obstacle surface, negative on contact, and the bearing of that obstacle's centre
@@ -55,9 +55,6 @@ class ObstacleSensor:
         validate(self.params)
         self.obstacles = parse_obstacles(self.params.obstacles)
 
-    def reset(self) -> None:
-        pass
-
     def outputs(self, t: float, u: Sequence[float]) -> tuple[float, float]:
         x, y, phi = u
         best, bearing = NOTHING_IN_SIGHT_M, 0.0
@@ -67,12 +64,3 @@ class ObstacleSensor:
             if d < best:
                 best, bearing = d, wrap_angle(math.atan2(cy - y, cx - x) - phi)
         return (best, bearing)
-
-    def step(self, t: float, dt: float, u: Sequence[float]) -> None:
-        pass
-
-    def get_state(self) -> dict:
-        return {}
-
-    def set_state(self, state: dict) -> None:
-        pass

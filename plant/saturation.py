@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from ._params import param, validate
+from ._params import Stateless, param, validate
 
 
 @dataclass(frozen=True)
@@ -29,7 +29,7 @@ def keep_difference(w_l: float, w_d: float, m: float) -> tuple[float, float]:
     return (mean - half, mean + half)
 
 
-class Saturation:
+class Saturation(Stateless):
     """Limits each wheel command to [-w_max, w_max]; direct feedthrough, no state."""
 
     INPUTS = (
@@ -49,20 +49,8 @@ class Saturation:
             raise ValueError(f"SaturationParams.mode = {self.params.mode!r}: expected one of "
                              f"{', '.join(MODES)}")
 
-    def reset(self) -> None:
-        pass
-
     def outputs(self, t: float, u: Sequence[float]) -> tuple[float, float]:
         m = self.params.w_max
         if self.params.mode == "clip" or (abs(u[0]) <= m and abs(u[1]) <= m):
             return (min(max(u[0], -m), m), min(max(u[1], -m), m))
         return keep_difference(u[0], u[1], m)
-
-    def step(self, t: float, dt: float, u: Sequence[float]) -> None:
-        pass
-
-    def get_state(self) -> dict:
-        return {}
-
-    def set_state(self, state: dict) -> None:
-        pass

@@ -145,6 +145,22 @@ def _container_cost(system, fmu_dir: Path, folder: Path, repeat: int) -> float:
     return best / sc.steps
 
 
+def _fmi3_cost(system, out: Path, repeat: int) -> dict[str, float]:
+    """Per-step cost of the FMI 3.0 master (testbench/cosim/fmi3) on the same system with
+    the FMI 3.0 FMUs (pythonfmu3, built into build/fmus3), both algorithms."""
+    from fmus.build import build_all
+
+    from .cosim.fmi3.master3 import Fmi3Master
+    from .cosim.ssd import read_system_structure
+    from .loop.ssp_export import write_ssd
+
+    fmu_dir = Path("build") / "fmus3"
+    build_all(fmu_dir, verbose=False, fmi=3)
+    structure = read_system_structure(write_ssd(system, fmu_dir, out / "bench" / "bench3.ssd"))
+    return {f"fmpy3_{alg.replace('-', '_')}": _loop_cost(Fmi3Master(structure, alg), repeat)
+            / system.scenario.steps for alg in ("gauss-seidel", "jacobi")}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m testbench.bench", description=__doc__)
     p.add_argument("--scenario", default="II")
@@ -186,6 +202,7 @@ def main(argv: list[str] | None = None) -> int:
         # libcosim: the whole run (its initialisation happens inside the first step)
         "libcosim": _best(lambda: run_libcosim_structure(structure), args.repeat) / steps,
         "container": _container_cost(system, args.fmu_dir, args.out / "bench", args.repeat),
+        **_fmi3_cost(system, args.out, args.repeat),  # FMI 3.0 FMUs under the FMI 3.0 master
     }
     call = _fmi_call_cost(args.fmu_dir / "Saturation.fmu")
     # one fmi2GetReal and one fmi2DoStep per FMU, one fmi2SetReal per FMU with inputs
@@ -199,6 +216,7 @@ def main(argv: list[str] | None = None) -> int:
         "ratio_to_direct": {k: v / base for k, v in per_step.items()},
         "libcosim_over_fmpy_jacobi": per_step["libcosim"] / per_step["fmpy_jacobi"],
         "container_over_fmpy_jacobi": per_step["container"] / per_step["fmpy_jacobi"],
+        "fmi3_over_fmi2": per_step["fmpy3_gauss_seidel"] / per_step["fmpy_gauss_seidel"],
         "pythonfmu_call_s": call,
         "fmi_calls_per_step": calls_per_step,
         "share_of_fmpy_step_in_fmi_calls": calls_per_step * call / per_step["fmpy_gauss_seidel"],

@@ -44,8 +44,11 @@ def _parser() -> argparse.ArgumentParser:
                    help="fmpy master (default), direct in-process oracle, or libcosim")
     p.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"), default=None,
                    help="master algorithm (fmpy: both; default: the engine's own)")
-    p.add_argument("--fmu-dir", type=Path, default=Path("build") / "fmus",
-                   help="where the FMUs are (built there if missing or outdated)")
+    p.add_argument("--fmi", type=int, choices=(2, 3), default=2,
+                   help="FMI version of the FMUs (3: pythonfmu3 FMUs, fmpy engine)")
+    p.add_argument("--fmu-dir", type=Path, default=None,
+                   help="where the FMUs are (built there if missing or outdated; default "
+                        "build/fmus, with --fmi 3 build/fmus3)")
     p.add_argument("--no-build", action="store_true", help="use the FMUs in --fmu-dir as they are")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
                    help="worker processes (default: one per core)")
@@ -68,8 +71,9 @@ def _prepare(args: argparse.Namespace) -> tuple[list[System], RunOptions]:
     if args.seed is not None and args.seed < 0:
         raise SettingError("", f"--seed {args.seed}: must be >= 0")
     algorithm = args.algorithm or NATIVE_ALGORITHM[args.engine]
-    opts = RunOptions(engine=args.engine, algorithm=algorithm, fmu_dir=args.fmu_dir,
-                      ssd_dir=args.out / "ssp")
+    fmu_dir = args.fmu_dir or Path("build") / ("fmus3" if args.fmi == 3 else "fmus")
+    opts = RunOptions(engine=args.engine, algorithm=algorithm, fmu_dir=fmu_dir,
+                      ssd_dir=args.out / "ssp", fmi=args.fmi)
     check_options(opts)
     scenarios = [load_scenario(n) for n in names]
     settings = parse_settings(args.settings)
@@ -93,20 +97,22 @@ def _ensure_fmus(systems: list[System], opts: RunOptions, no_build: bool) -> Non
             raise FileNotFoundError(f"FMU {opts.fmu_dir / (missing[0] + '.fmu')} not found "
                                     "(run `python -m fmus.build` or drop --no-build)")
         return
-    build_all(opts.fmu_dir, names, verbose=False)
+    build_all(opts.fmu_dir, names, verbose=False, fmi=opts.fmi)
 
 
 def _check_structures(systems: list[System], opts: RunOptions) -> None:
     """Each distinct system's structure against its FMUs, before anything runs."""
+    from .cosim.fmi3.master3 import Fmi3Master
     from .cosim.master import FmpyMaster
     from .cosim.ssd import read_system_structure
     from .loop.engines import ssd_for
 
+    master = Fmi3Master if opts.fmi == 3 else FmpyMaster
     seen = set()
     for s in systems:
         if (s.scenario.name, s.controller) not in seen:
             seen.add((s.scenario.name, s.controller))
-            FmpyMaster(read_system_structure(ssd_for(s, opts)))
+            master(read_system_structure(ssd_for(s, opts)))
 
 
 def _write_ssp_archives(systems: list[System], opts: RunOptions, out: Path) -> None:

@@ -77,3 +77,14 @@ class Driven:
         self.fmu.terminate()
         # fmi2FreeInstance only: pythonfmu's library must stay loaded (see testbench.master)
         self.fmu.fmi2FreeInstance(self.fmu.component)
+
+
+TEST_FMU3_DIR = ROOT / "build" / "test-fmus3"
+
+
+@functools.lru_cache(maxsize=1)
+def built_fmus3() -> dict[str, Path]:
+    """The FMI 3.0 FMUs (pythonfmu3), rebuilt only when a source changed."""
+    from fmus.build import build_all
+
+    return build_all(TEST_FMU3_DIR, verbose=False, fmi=3)

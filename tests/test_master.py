@@ -160,7 +160,8 @@ def flaky_fmu(tmp_path_factory) -> Path:
     pkg = src / "flakyfmu"
     pkg.mkdir()
     (pkg / "__init__.py").write_text("")
-    shutil.copy2(ROOT / "fmus" / "adapter.py", pkg / "adapter.py")
+    for name in ("adapter.py", "_blockcore.py"):
+        shutil.copy2(ROOT / "fmus" / name, pkg / name)
     (pkg / "block.py").write_text(FLAKY_BLOCK)
     script = src / "flakyfmu_slave.py"
     script.write_text(

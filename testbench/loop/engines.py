@@ -25,6 +25,7 @@ class RunOptions:
     algorithm: str = "gauss-seidel"
     fmu_dir: Path = Path("build") / "fmus"
     ssd_dir: Path | None = None  # where the .ssd is written (a temporary folder if None)
+    fmi: int = 2  # 3: the FMI 3.0 FMUs (fmu_dir holds them) under the FMI 3.0 master
 
 
 def check_options(opts: RunOptions) -> None:
@@ -33,6 +34,8 @@ def check_options(opts: RunOptions) -> None:
     if opts.engine != "fmpy" and opts.algorithm != NATIVE_ALGORITHM[opts.engine]:
         raise ValueError(f"--engine {opts.engine} runs only its own algorithm "
                          f"({NATIVE_ALGORITHM[opts.engine]}), not {opts.algorithm}")
+    if opts.fmi not in (2, 3) or (opts.fmi == 3 and opts.engine == "libcosim"):
+        raise ValueError(f"--fmi {opts.fmi}: FMI 2 with any engine, FMI 3 with fmpy or direct")
 
 
 def ssd_for(system: System, opts: RunOptions) -> Path:
@@ -52,8 +55,12 @@ def run_system(system: System, opts: RunOptions) -> Recording:
             return simulate(system)
         except (ValueError, ArithmeticError) as exc:
             raise EngineError(f"direct simulation failed: {exc}") from None
-    return run_structure(read_system_structure(ssd_for(system, opts)), opts.engine,
-                         opts.algorithm)
+    structure = read_system_structure(ssd_for(system, opts))
+    if opts.fmi == 3:
+        from ..cosim.fmi3.master3 import run_structure3
+
+        return run_structure3(structure, opts.algorithm)
+    return run_structure(structure, opts.engine, opts.algorithm)
 
 
 __all__ = ["ENGINES", "NATIVE_ALGORITHM", "EngineError", "RunOptions", "check_options",
