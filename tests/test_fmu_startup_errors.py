@@ -60,14 +60,14 @@ sys.meta_path.insert(0, _NoScipy)
 # kind -> (model, [(member ending, old text, new text or None to delete)], scipy blocked)
 EDITS = {
     "missing_package": ("VirtualVehicle", [], True),
-    "bundled_module": ("Saturation", [("plant/saturation.py", "class Saturation:",
-                                       "class Saturation(:")], False),
+    "bundled_module": ("Saturation", [("plant/saturation.py", "class Saturation(Stateless):",
+                                       "class Saturation Stateless:")], False),
     "older_python": ("Saturation", [("_slave.py", f"'requires_python': {MIN_PYTHON}",
                                      "'requires_python': (3, 99)")], False),
     "other_python": ("Saturation", [("_slave.py", f"'python': {sys.version_info[:2]}",
                                      "'python': (3, 99)"),
-                                    ("plant/saturation.py", "class Saturation:",
-                                     "class Saturation(:")], False),
+                                    ("plant/saturation.py", "class Saturation(Stateless):",
+                                     "class Saturation Stateless:")], False),
     "damaged_resources": ("Saturation", [(f"{SAT}/adapter.py", None, None)], False),
     "constructor": ("Saturation", [("plant/saturation.py", "param(15.0,", "param(-15.0,")],
                     False),
@@ -81,7 +81,7 @@ def _line_of(fmus: dict[str, Path], member: str, text: str) -> int:
 
 
 def expected_lines(fmus: dict[str, Path]) -> dict[str, str]:
-    n = _line_of(fmus, "plant/saturation.py", "class Saturation:")
+    n = _line_of(fmus, "plant/saturation.py", "class Saturation(Stateless):")
     where = f"(saturation.py, line {n}) at resources/{SAT}/plant/saturation.py:{n}"
     return {
         "missing_package": "VirtualVehicle needs the Python package scipy (resources/"

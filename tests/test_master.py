@@ -273,3 +273,21 @@ def test_unknown_parameter_is_refused_before_the_run(fmu_dir, tmp_path):
                   '<ssv:Parameter name="K2_max">', '<ssv:Parameter name="K2max">')
     with pytest.raises(StructureError, match="component 'cc': no parameter 'K2max'"):
         FmpyMaster(read_system_structure(p))
+
+
+def test_after_our_master_fmpys_own_logger_still_gets_other_instances_messages(fmu_dir,
+                                                                               tmp_path,
+                                                                               capfd):
+    """fmpy's native logger proxy keeps one target per process; our master's logger must
+    pass on the messages of instances it did not make (to fmpy's printLogMessage)."""
+    import math
+
+    from .fmu_support import Driven
+
+    FmpyMaster(_structure(_system(), fmu_dir, tmp_path)).run()
+    d = Driven(fmu_dir / "Saturation.fmu", name="someone_else", logging=True)
+    d.fmu.setReal(d.vr(["wL"]), [math.nan])
+    with pytest.raises(Exception, match="discard"):
+        d.fmu.doStep(0.0, 0.01)
+    d.free()
+    assert "someone_else: input wL = nan" in capfd.readouterr().out

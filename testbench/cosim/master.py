@@ -131,6 +131,11 @@ _EXTRACTED: dict[tuple[str, int, int], str] = {}
 # (status, category, message). fmpy's native logger proxy formats the variadic message but
 # keeps one global target, so there is one callbacks struct per process.
 _LOGS: dict[str, list[str]] = {}
+# Names of the instances our masters made. fmpy formats the variadic FMI log message in a
+# native proxy that keeps ONE Python logger per process (fmpy.logging.addLoggerProxy), so
+# once a master has set its logger, every fmpy instance in the process logs through it;
+# messages of instances that are not ours go on to fmpy's own printLogMessage.
+_OWN: set[str] = set()
 _RECORDS: dict[str, list[tuple[str, str, str]]] = {}
 _CALLBACKS: list[Any] = []
 
@@ -151,8 +156,13 @@ def _callbacks() -> Any:
     libc.calloc.argtypes = [ctypes.c_size_t, ctypes.c_size_t]
     libc.free.argtypes = [ctypes.c_void_p]
 
+    from fmpy.fmi2 import printLogMessage
+
     def logger(env: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
         name = (instance or b"").decode(errors="replace")
+        if name not in _OWN:  # fmpy's logger proxy is one per process: pass the others on
+            printLogMessage(env, instance, status, category, message)
+            return
         text = " ".join((message or b"").decode(errors="replace").split())  # one line
         kind = str(_STATUS.get(status, status))
         _LOGS.setdefault(name, []).append(f"[{kind}] {text}")
@@ -370,6 +380,7 @@ class FmpyMaster:
         from fmpy.fmi2 import FMU2Slave
 
         md = self.mds[name]
+        _OWN.add(name)
         log = _LOGS.setdefault(name, [])
         log.clear()
         _RECORDS.setdefault(name, []).clear()
