@@ -171,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sweep", action="store_true",
                    help="sweep throughput instead: runs per second for 1 and 2 local workers "
                         "and a Dask LocalCluster of 2, and the coordinator's memory")
-    p.add_argument("--runs", type=int, default=24, help="runs per throughput sweep (--sweep)")
+    p.add_argument("--runs", type=int, default=60, help="runs per throughput sweep (--sweep)")
     args = p.parse_args(argv)
     if args.sweep:
         return _sweep_bench(args.out, args.runs)
@@ -269,8 +269,8 @@ def _tiny_scenario(folder: Path) -> Path:
 
 
 def _sweep_bench(out: Path, runs: int) -> int:
-    """Sweep throughput (runs/s from the coordinator's wall time of the runs, workers'
-    start included, a Dask cluster's start not) and coordinator peak RSS, one run each."""
+    """Sweep throughput (steady runs/s, from the first finished run to the last) and the
+    coordinator's peak RSS, each measured once, in one command."""
     import tempfile
 
     with tempfile.TemporaryDirectory(prefix="robot_sweep_bench_") as tmp:
@@ -279,9 +279,11 @@ def _sweep_bench(out: Path, runs: int) -> int:
         for name, executor in (("local_1", ["--jobs", "1"]), ("local_2", ["--jobs", "2"]),
                                ("dask_local_2", ["--dask-local", "2"])):
             meta = _one_sweep(folder, name, "I", runs, executor)
-            rate[name] = runs / meta["wall_s"]
-            print(f"  {name:<13} {rate[name]:6.2f} runs/s ({runs} runs of Scenario I, direct)",
-                  flush=True)
+            # steady rate: from the first finished run to the last, without the workers'
+            # start (a local pool spawns its workers inside the sweep, a cluster before it)
+            rate[name] = (runs - 1) / meta["steady_s"]
+            print(f"  {name:<13} {rate[name]:6.2f} runs/s ({runs} runs of Scenario I, direct; "
+                  f"{runs / meta['wall_s']:.2f} runs/s with the start)", flush=True)
         tiny = str(_tiny_scenario(folder))
         rss = {n: _one_sweep(folder, f"rss_{n}", tiny, n, ["--jobs", "2"])
                ["coordinator_peak_rss_mb"] for n in (100, 1000)}

@@ -20,7 +20,7 @@ def _meta(grid: Grid, pool: Any, state: str, result: SweepResult | None = None) 
             "executor": type(pool).__name__, "address": getattr(pool, "address", "")}
     if result is not None:
         meta.update({"ran_now": result.ran, "failed": result.failed,
-                     "wall_s": result.wall_s,
+                     "wall_s": result.wall_s, "steady_s": result.steady_s,
                      "coordinator_peak_rss_mb": result.peak_rss_mb})
     return meta
 

@@ -27,6 +27,8 @@ class SweepResult:
     failed: int  # failed rows in the whole table
     wall_s: float
     peak_rss_mb: float  # the coordinator's own peak resident memory
+    # from the first finished run to the last: the steady rate without the workers' start
+    steady_s: float = 0.0
 
 
 def peak_rss_mb() -> float:
@@ -48,7 +50,7 @@ def run_sweep(grid: Grid, store: RunStore, pool: Any, *, fmu_dir: Path,
                 yield spec.index, Task(spec, str(fmu_dir),
                                        None if timeseries_dir is None else str(timeseries_dir))
 
-    ran = 0
+    ran, first, last = 0, None, t0
     with Progress(total, desc="sweep", enabled=progress) as bar:
         if getattr(pool, "address", ""):
             bar.note(f"executor: {pool.address}")
@@ -60,10 +62,13 @@ def run_sweep(grid: Grid, store: RunStore, pool: Any, *, fmu_dir: Path,
                 row = failed_row(spec, outcome.error, outcome.attempts)
             store.append(row)
             ran += 1
+            last = time.perf_counter()
+            first = last if first is None else first
             bar.tick(spec.run_id, failed=row["status"] != "ok")
     table = store.compact()
     failed = 0 if table is None else table.column("status").to_pylist().count("failed")
-    return SweepResult(table, ran, failed, time.perf_counter() - t0, peak_rss_mb())
+    steady = 0.0 if first is None else last - first
+    return SweepResult(table, ran, failed, time.perf_counter() - t0, peak_rss_mb(), steady)
 
 
 __all__ = ["SweepResult", "peak_rss_mb", "run_sweep"]
