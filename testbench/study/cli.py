@@ -38,6 +38,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--max-product", type=int, default=16, metavar="N",
                    help="at most N points of the product stage (default 16)")
     p.add_argument("--no-product", action="store_true", help="one factor at a time only")
+    p.add_argument("--product-seeds", type=int, default=None, metavar="N",
+                   help="seeds per cell of the product stage (default: --seeds)")
     p.add_argument("--no-reference", action="store_true",
                    help="skip the reference controller's cells (kanayama)")
     p.add_argument("--resume", action="store_true")
@@ -48,12 +50,13 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _plan(args: argparse.Namespace, readings: tuple[P.Reading, ...], stage: str) -> P.StudyPlan:
+    seeds = args.product_seeds if stage == "product" and args.product_seeds else args.seeds
     if args.quick:
         cells = tuple(c for c in P.CELLS if c[0] in P.QUICK_CELLS)
         return P.StudyPlan(args.out / f"{stage}.plan", readings, cells,
                            tuple(range(1, 1 + min(args.seeds, 3))))
     return P.StudyPlan(args.out / f"{stage}.plan", readings, P.CELLS,
-                       tuple(range(1, 1 + args.seeds)))
+                       tuple(range(1, 1 + seeds)))
 
 
 def _stage(plan: P.StudyPlan, args: argparse.Namespace, out: Path) -> Any:

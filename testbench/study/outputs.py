@@ -111,7 +111,11 @@ def findings(rows: list[dict[str, Any]], readings: tuple[Reading, ...]) -> dict[
     holds = {r.id: sum(v["verdict"] == C.HOLDS for v in matrix[r.id].values())
              for r in readings}
     seeds = sorted({r["seed"] for r in rows if r["engine"] == "direct"})
-    return {"readings": [{"id": r.id, "switch": r.switch, "label": r.label()} for r in readings],
+    per_reading = {r.id: len({x["seed"] for x in rows if x["reading"] == r.id
+                              and x["engine"] == "direct" and x["status"] == "ok"})
+                   for r in readings}
+    return {"readings": [{"id": r.id, "switch": r.switch, "label": r.label(),
+                          "seeds": per_reading[r.id]} for r in readings],
             "claims": C.CLAIMS, "matrix": matrix, "table3": t3,
             "closest_table3": None if closest is None else
             {"reading": closest[1], "unit": closest[2], "mean_sq_log_ratio": closest[0]},
