@@ -111,6 +111,12 @@ def findings(rows: list[dict[str, Any]], readings: tuple[Reading, ...]) -> dict[
     holds = {r.id: sum(v["verdict"] == C.HOLDS for v in matrix[r.id].values())
              for r in readings}
     seeds = sorted({r["seed"] for r in rows if r["engine"] == "direct"})
+    changing = {r.switch for r in readings if r.switch not in ("product", "today's reading")
+                and any(matrix[r.id][c]["verdict"] != matrix["D"][c]["verdict"]
+                        for c in C.CLAIMS)}
+    in_product = {part for r in readings if r.switch == "product"
+                  for part in r.id.split("+")}
+    in_product = {r.switch for r in readings if r.id in in_product}
     per_reading = {r.id: len({x["seed"] for x in rows if x["reading"] == r.id
                               and x["engine"] == "direct" and x["status"] == "ok"})
                    for r in readings}
@@ -123,6 +129,9 @@ def findings(rows: list[dict[str, Any]], readings: tuple[Reading, ...]) -> dict[
             "claims_holding": holds, "fmu_check": fmu_check(rows), "seeds": len(seeds),
             "runaways": {r.id: runaways(rows, r.id) for r in readings},
             "reference": reference(rows, readings),
+            "moving_switches": sorted(changing),
+            "left_out_of_product": sorted(changing - in_product),
+            "run_time_s": math.fsum(r["wall_s"] or 0.0 for r in rows),
             "failed_runs": sum(r["status"] != "ok" for r in rows), "runs": len(rows)}
 
 
