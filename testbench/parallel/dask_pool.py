@@ -17,8 +17,19 @@ from .dask_security import LOOPBACK_HOST
 from .outcome import Outcome
 
 RETRIES = 1  # runs of a task beyond the first when its worker dies
-CONNECT_TIMEOUT = "5s"
-HTTP_ROUTES = ["distributed.http.health"]  # a scheduler that does not answer by then is unreachable
+CONNECT_TIMEOUT = "5s"  # a scheduler that does not answer by then is unreachable
+HTTP_ROUTES = ["distributed.http.health"]
+# A run is pure Python: every wake-up of a worker's own threads takes the GIL from it. The
+# statistical profiler samples the task's stack every 10 ms and the event loop ticks every
+# 20 ms by default; here they are off or slow (measured: a run took 30 % longer in a task
+# than in the worker's main thread with the defaults).
+QUIET_WORKER = {"distributed.worker.profile.enabled": False,
+                "distributed.admin.tick.interval": "1s",
+                "distributed.admin.system-monitor.interval": "5s",
+                "distributed.worker.memory.monitor-interval": "5s",
+                # glibc's malloc trimming at 64 KiB (Dask's default for workers) slows the
+                # many small allocations of a run
+                "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
 
 
 class DaskPool:
@@ -45,7 +56,8 @@ class DaskPool:
             # dashboard off, keep only its health check.
             with dask.config.set({"distributed.scheduler.allowed-failures": RETRIES,
                                   "distributed.scheduler.http.routes": HTTP_ROUTES,
-                                  "distributed.worker.http.routes": HTTP_ROUTES}):
+                                  "distributed.worker.http.routes": HTTP_ROUTES,
+                                  **QUIET_WORKER}):
                 # Loopback only, no dashboards: nobody else can send this cluster tasks.
                 self._cluster = LocalCluster(n_workers=self._local, threads_per_worker=1,
                                              processes=True, host=LOOPBACK_HOST,
