@@ -101,12 +101,14 @@ def test_omega_ref_is_the_time_derivative_of_phi_ref(pts):
 
 # ------------------------------------------------------------------ FMU and engines
 
+@pytest.mark.slow
 def test_fmu_is_validate_clean():
     from fmpy.validation import validate_fmu
 
     assert not validate_fmu(str(built_fmus()["KanayamaTtc"]))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["I", "II", "III"])
 def test_fmpy_master_reproduces_direct_bit_for_bit(tmp_path, scenario):
     from testbench.cosim.master import FmpyMaster

@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.fuzzy_ttc import FlcParams, FuzzyTtc
+from controllers.fuzzy_ttc import FlcParams, FuzzyTtc, flc_inputs
 from controllers.pi_ttc import PiParams, PiTtc
-from plant.saturation import Saturation, SaturationParams
+from plant.saturation import Saturation, SaturationParams, keep_difference
 from testbench.cosim.master import FmpyMaster
 from testbench.cosim.ssd import read_system_structure
 from testbench.loop import wiring
@@ -47,8 +47,27 @@ def test_keep_difference_by_hand(w, expected):
 
 
 def test_saturation_mode_is_checked():
-    with pytest.raises(ValueError, match="SaturationParams.mode = 'soft'"):
+    with pytest.raises(ValueError, match="SaturationParams.mode = 'soft'") as err:
         Saturation(SaturationParams(mode="soft"))
+    assert str(err.value).endswith("expected one of clip, keep_difference")
+
+
+def test_keep_difference_leaves_commands_within_the_limit_alone():
+    # the function itself: inside the limit nothing changes (mean and half both fit)
+    assert keep_difference(3.0, 4.0, 15.0) == (3.0, 4.0)
+    assert keep_difference(-7.5, 2.5, 15.0) == (-7.5, 2.5)
+    # the block: a command exactly at the limit passes unchanged, bit for bit (recombining
+    # mean and half difference would round: (15 + w)/2 - (w - 15)/2 != 15 for this w)
+    w = -2.0922811976061393
+    sat = Saturation(SaturationParams(mode="keep_difference"))
+    assert sat.outputs(0.0, (15.0, w)) == (15.0, w)
+    assert sat.outputs(0.0, (w, -15.0)) == (w, -15.0)
+
+
+def test_flc_inputs_default_scale_is_one():
+    u = (0.3, 0.4, 0.1, 0.0, 0.0, 0.2)
+    assert flc_inputs(u)["distance"] == 0.5  # hypot(0.3, 0.4), unscaled
+    assert flc_inputs(u, 2.0)["distance"] == 0.25
 
 
 def test_distance_scale_scales_the_distance_sets():
@@ -98,6 +117,7 @@ SWITCHES = [("pi", "I", {"pi.dphi_time_s": 1.0}), ("pi", "I", {"pi.a_v": 16.67})
             ("flc", "II-mild", {})]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("controller, scenario, settings", SWITCHES,
                          ids=[f"{c}-{s}-{'-'.join(k) or 'file'}" for c, s, k in SWITCHES])
 def test_every_switch_reaches_the_fmus_with_equal_results(tmp_path, controller, scenario,
