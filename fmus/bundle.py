@@ -155,6 +155,18 @@ def source_hash(spec: FmuSpec) -> str:
     return h.hexdigest()
 
 
+def copy_block_files(spec: FmuSpec, pkg: Path) -> list[str]:
+    """Copy the block's own modules into the FMU's private package (FMI 2.0 and 3.0 alike);
+    the third-party requirements they import."""
+    files, requirements = block_files(spec)
+    base = package_dir(spec.module.split(".")[0]).parent
+    for f in files:
+        dest = pkg / f.relative_to(base)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(f, dest)  # follows the _params.py link: the copy is a file
+    return requirements
+
+
 def stage(spec: FmuSpec, where: Path, digest: str) -> tuple[Path, list[Path]]:
     """Write the entry script and the bundle package under `where`; returns
     (script, project files) for pythonfmu's FmuBuilder."""
@@ -164,12 +176,7 @@ def stage(spec: FmuSpec, where: Path, digest: str) -> tuple[Path, list[Path]]:
     (pkg / "__init__.py").write_text(doc)
     for name in ("adapter.py", "_blockcore.py"):
         shutil.copy2(ROOT / "fmus" / name, pkg / name)
-    files, requirements = block_files(spec)
-    base = package_dir(spec.module.split(".")[0]).parent
-    for f in files:
-        dest = pkg / f.relative_to(base)
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(f, dest)  # follows the _params.py link: the copy is a file
+    requirements = copy_block_files(spec, pkg)
     script = where / f"{package_name(spec)}_slave.py"
     guid = str(uuid.uuid5(uuid.NAMESPACE_URL, f"robot-fmu-stack/{spec.model_name}/{digest}"))
     bundled = sorted(p.relative_to(where).as_posix() for p in pkg.rglob("*") if p.is_file())

@@ -19,7 +19,7 @@ import uuid
 from importlib.metadata import version
 from pathlib import Path
 
-from ..bundle import MIN_PYTHON, ROOT, STARTUP_MARKER, block_files, package_dir, source_hash
+from ..bundle import MIN_PYTHON, ROOT, STARTUP_MARKER, copy_block_files, source_hash
 from ..catalogue import DEFAULT_STEP_SIZE_S, DEFAULT_STOP_TIME_S, FmuSpec
 
 HERE = Path(__file__).resolve().parent
@@ -100,12 +100,7 @@ def stage3(spec: FmuSpec, where: Path, digest: str) -> tuple[Path, list[Path]]:
                                      ' (FMI 3.0)."""\n')
     shutil.copy2(HERE / "adapter3.py", pkg / "adapter3.py")
     shutil.copy2(ROOT / "fmus" / "_blockcore.py", pkg / "_blockcore.py")
-    files, requirements = block_files(spec)
-    base = package_dir(spec.module.split(".")[0]).parent
-    for f in files:
-        dest = pkg / f.relative_to(base)
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(f, dest)  # follows the _params.py link: the copy is a file
+    requirements = copy_block_files(spec, pkg)
     guid = str(uuid.uuid5(uuid.NAMESPACE_URL, f"robot-fmu-stack/fmi3/{spec.model_name}/{digest}"))
     bundled = sorted(p.relative_to(where).as_posix() for p in pkg.rglob("*") if p.is_file())
     script = where / f"{package_name3(spec)}_slave.py"
